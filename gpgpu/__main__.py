@@ -1,0 +1,3 @@
+from gpgpu.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""Typed, named axes: parse their values, validate them, and print states as `n=2^20 local_size=256`."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Iterable
+
+from gpgpu.errors import BadInput, GpgpuError
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept parameter.
+
+    kind: "int" (plain integers), "pow2" (integers written and shown as 2^k) or "str" (a choice).
+    `choices` bounds a str axis; `minimum`/`maximum` bound an int axis; `default` is used when a
+    matrix does not name the axis.
+    """
+
+    name: str
+    kind: str
+    default: tuple
+    choices: tuple[str, ...] = ()
+    minimum: int | None = None
+    maximum: int | None = None
+    help: str = ""
+
+    def parse(self, raw: object) -> int | str:
+        """One value from a matrix file or `--set`; raises BadInput naming what is valid."""
+        if self.kind == "str":
+            value = str(raw).strip()
+            if value not in self.choices:
+                raise BadInput(f"value for axis {self.name}:", value, list(self.choices))
+            return value
+        value = _parse_int(self.name, raw)
+        if self.kind == "pow2" and value & (value - 1):
+            raise GpgpuError(f"axis {self.name} takes powers of two (2^k), got {value}")
+        low = self.minimum if self.minimum is not None else -(2**63)
+        high = self.maximum if self.maximum is not None else 2**63
+        if not low <= value <= high:
+            raise GpgpuError(f"axis {self.name}={value} out of range; valid: {self.valid_text()}")
+        return value
+
+    def parse_many(self, raws: Iterable[object]) -> tuple:
+        return tuple(self.parse(r) for r in raws)
+
+    def valid_text(self) -> str:
+        if self.kind == "str":
+            return ", ".join(self.choices)
+        low = format_value(self, self.minimum) if self.minimum is not None else "-inf"
+        high = format_value(self, self.maximum) if self.maximum is not None else "inf"
+        return f"{'powers of two ' if self.kind == 'pow2' else 'integers '}{low}..{high}"
+
+
+def _parse_int(name: str, raw: object) -> int:
+    if isinstance(raw, bool):
+        raise GpgpuError(f"axis {name} takes integers, got {raw!r}")
+    if isinstance(raw, int):
+        return raw
+    text = str(raw).strip().replace("**", "^")
+    try:
+        if "^" in text:
+            base, exp = text.split("^", 1)
+            return int(base) ** int(exp)
+        return int(text)
+    except ValueError:
+        raise GpgpuError(f"axis {name} takes integers or 2^k, got {raw!r}") from None
+
+
+def format_value(axis: Axis | None, value: object) -> str:
+    if axis is not None and axis.kind == "pow2" and isinstance(value, int) and value > 0:
+        return f"2^{value.bit_length() - 1}"
+    return str(value)
+
+
+def format_state(axes: dict[str, Axis], params: dict[str, object]) -> str:
+    """`n=2^20 local_size=256`, in the order the axes were declared."""
+    return " ".join(f"{k}={format_value(axes.get(k), v)}" for k, v in params.items())
+
+
+@dataclass
+class AxisValues:
+    """Values chosen for each axis of one variant, in declaration order."""
+
+    values: dict[str, tuple] = field(default_factory=dict)
+
+    def product(self) -> list[dict[str, object]]:
+        names = list(self.values)
+        return [dict(zip(names, combo)) for combo in itertools.product(*self.values.values())]
+
+
+def parse_set_option(text: str) -> tuple[str, list[str]]:
+    """`--set axis=v1,v2` -> ("axis", ["v1", "v2"])."""
+    if "=" not in text:
+        raise GpgpuError(f"--set takes axis=v1,v2, got {text!r}")
+    name, values = text.split("=", 1)
+    items = [v.strip() for v in values.split(",") if v.strip()]
+    if not name.strip() or not items:
+        raise GpgpuError(f"--set takes axis=v1,v2, got {text!r}")
+    return name.strip(), items

@@ -1,0 +1,326 @@
+"""OpenCL through pyopencl: every platform and device (deduplicated), profiling-event timer,
+kernel builds cached on disk with their parsed build report, host-memory strategies."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from gpgpu import kernelsrc
+from gpgpu.backends import missing_extra
+from gpgpu.backends.base import (
+    Device,
+    DeviceInfo,
+    cache_dir,
+    define_items,
+    host_llc_bytes,
+    slugify,
+    source_hash,
+)
+from gpgpu.errors import KernelBuildError
+
+TIMER = "opencl-profiling-event"
+
+
+def _cl():
+    import pyopencl as cl
+
+    return cl
+
+
+def availability() -> str | None:
+    try:
+        cl = _cl()
+    except ImportError:
+        return missing_extra("opencl", "pyopencl")
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as exc:
+        return f"no OpenCL platform (ICD loader found none: {exc})"
+    if not any(p.get_devices() for p in platforms):
+        return "OpenCL platforms have no devices"
+    return None
+
+
+def open_devices(config: dict | None = None) -> list["OpenCLDevice"]:
+    cl = _cl()
+    seen: set[tuple] = set()
+    devices = []
+    for platform in cl.get_platforms():
+        for dev in platform.get_devices():
+            # NVIDIA's platform can be listed twice (ICD file and driver): same device, same key.
+            key = (platform.vendor, dev.name, dev.driver_version, dev.global_mem_size,
+                   _safe(lambda: dev.pci_bus_id_nv, None))
+            if key in seen:
+                continue
+            seen.add(key)
+            devices.append(OpenCLDevice(platform, dev))
+    return devices
+
+
+def _platform_slug(platform) -> str:
+    name = platform.name.lower()
+    if "portable computing language" in name or "pocl" in name:
+        return "pocl"
+    if "nvidia" in name:
+        return "nvidia"
+    return slugify(platform.vendor.split()[0])
+
+
+def _device_slug(dev, kind: str) -> str:
+    if kind == "cpu":
+        # PoCL names its CPU target at the end of the version string (…-rocketlake).
+        target = re.search(r"-([a-z0-9_]+)\s*$", dev.version.strip()) or re.search(
+            r"HSTR: \S+-([a-z0-9_]+)", dev.version)
+        return "cpu-" + (target.group(1) if target else slugify(dev.name))
+    return slugify(dev.name.replace("NVIDIA", ""))
+
+
+@dataclass
+class BuiltProgram:
+    """A built program plus what its build said about each kernel (registers on NVIDIA)."""
+
+    program: Any
+    source_path: str
+    options: list[str]
+    registers: dict[str, int] = field(default_factory=dict)
+    from_cache: bool = False
+    _kernels: dict[str, Any] = field(default_factory=dict)
+
+    def kernel(self, name: str):
+        if name not in self._kernels:
+            self._kernels[name] = getattr(self.program, name)
+        return self._kernels[name]
+
+
+class OpenCLDevice(Device):
+    def __init__(self, platform, dev):
+        cl = _cl()
+        self.cl = cl
+        self.platform = platform
+        self.dev = dev
+        self.ctx = cl.Context([dev])
+        self.queue = cl.CommandQueue(self.ctx, dev, properties=cl.command_queue_properties.PROFILING_ENABLE)
+        self.is_nvidia = "nvidia" in platform.name.lower()
+        self._programs: dict[str, BuiltProgram] = {}
+        self.info = self._describe()
+
+    # ---- description -------------------------------------------------------------------
+    def _describe(self) -> DeviceInfo:
+        cl, dev = self.cl, self.dev
+        kind = "cpu" if dev.type & cl.device_type.CPU else "gpu"
+        ext = dev.extensions.split()
+        svm_caps = _safe(lambda: dev.svm_capabilities, 0)
+        features = {
+            "fp64": "cl_khr_fp64" in ext,
+            "subgroups": "cl_khr_subgroups" in ext or "cl_intel_subgroups" in ext,
+            "float_atomics": "cl_ext_float_atomics" in ext,
+            "images": bool(dev.image_support),
+            "svm_coarse": bool(svm_caps & cl.device_svm_capabilities.COARSE_GRAIN_BUFFER),
+            "svm_fine": bool(svm_caps & cl.device_svm_capabilities.FINE_GRAIN_BUFFER),
+            "platform": self.platform.name,
+        }
+        subgroup_width = None
+        if self.is_nvidia:
+            subgroup_width = _safe(lambda: dev.warp_size_nv, 32)
+            features["compute_capability"] = _safe(
+                lambda: f"{dev.compute_capability_major_nv}.{dev.compute_capability_minor_nv}", None)
+            features["registers_per_block"] = _safe(lambda: dev.registers_per_block_nv, None)
+        llc = _safe(lambda: dev.global_mem_cache_size, 0) or None
+        if kind == "cpu":
+            llc = max(llc or 0, host_llc_bytes() or 0) or None
+        return DeviceInfo(
+            slug=f"opencl:{_platform_slug(self.platform)}:{_device_slug(dev, kind)}",
+            backend="opencl",
+            name=dev.name.strip(),
+            vendor=dev.vendor.strip(),
+            kind=kind,
+            api_version=dev.version.strip(),
+            driver_version=f"{self.platform.version.strip()} / driver {dev.driver_version}",
+            compute_units=dev.max_compute_units,
+            max_work_group_size=dev.max_work_group_size,
+            max_work_item_sizes=list(dev.max_work_item_sizes),
+            local_mem_bytes=dev.local_mem_size,
+            subgroup_width=subgroup_width,
+            global_mem_bytes=dev.global_mem_size,
+            max_alloc_bytes=dev.max_mem_alloc_size,
+            llc_bytes=llc,
+            features=features,
+            host_memory=self._host_memory(kind, features),
+            timer=TIMER,
+            extensions=ext,
+        )
+
+    @staticmethod
+    def _host_memory(kind: str, features: dict) -> dict[str, str | None]:
+        shared = "the device shares host memory, so pinned (ALLOC_HOST_PTR) staging is a plain copy"
+        return {
+            "copy": None,
+            "pinned": shared if kind == "cpu" else None,
+            "mapped": None,
+            "zero-copy": None,
+            "svm": None if features["svm_coarse"] else "device has no coarse-grain buffer SVM",
+        }
+
+    # ---- build ---------------------------------------------------------------------------
+    def build(self, kernel: str, defines: dict[str, object]) -> BuiltProgram:
+        source = kernelsrc.read(kernel)
+        options = [f"-D{k}={v}" for k, v in define_items(defines)]
+        options.append("-cl-std=CL1.2" if not self.info.api_version.startswith("OpenCL 3") else "-cl-std=CL3.0")
+        if self.is_nvidia:
+            options.append("-cl-nv-verbose")
+        key = source_hash(source, defines, self.info.fingerprint() + " ".join(options))
+        if key in self._programs:
+            return self._programs[key]
+        built = self._load_cached(key, kernel, options) or self._compile(key, source, kernel, options)
+        self._programs[key] = built
+        return built
+
+    def _load_cached(self, key: str, kernel: str, options: list[str]) -> BuiltProgram | None:
+        binary, report = cache_dir("opencl") / f"{key}.bin", cache_dir("opencl") / f"{key}.json"
+        if not (binary.exists() and report.exists()):
+            return None
+        try:
+            program = self.cl.Program(self.ctx, [self.dev], [binary.read_bytes()]).build()
+            registers = json.loads(report.read_text())["registers"]
+        except Exception:  # a stale or foreign binary: rebuild from source
+            return None
+        return BuiltProgram(program, str(kernelsrc.path(kernel)), options, registers, from_cache=True)
+
+    def _compile(self, key: str, source: str, kernel: str, options: list[str]) -> BuiltProgram:
+        cl = self.cl
+        try:
+            program = cl.Program(self.ctx, source).build(options=options, cache_dir=False)
+        except cl.RuntimeError as exc:
+            log = getattr(exc, "what", lambda: str(exc))()
+            raise KernelBuildError(str(kernelsrc.path(kernel)), options, str(log)) from None
+        log = program.get_build_info(self.dev, cl.program_build_info.LOG) or ""
+        registers = parse_nv_registers(log)
+        try:
+            (cache_dir("opencl") / f"{key}.bin").write_bytes(program.binaries[0])
+            (cache_dir("opencl") / f"{key}.json").write_text(json.dumps({"registers": registers}))
+        except OSError:
+            pass  # the cache is an optimisation only
+        return BuiltProgram(program, str(kernelsrc.path(kernel)), options, registers)
+
+    def kernel_report(self, built: BuiltProgram, name: str) -> dict[str, Any]:
+        """What OpenCL reports about one compiled kernel on this device (occupancy inputs)."""
+        info = self.cl.kernel_work_group_info
+        k = built.kernel(name)
+        report = {
+            "kernel": name,
+            "max_work_group_size": k.get_work_group_info(info.WORK_GROUP_SIZE, self.dev),
+            "preferred_multiple": k.get_work_group_info(info.PREFERRED_WORK_GROUP_SIZE_MULTIPLE, self.dev),
+            "local_mem_bytes": k.get_work_group_info(info.LOCAL_MEM_SIZE, self.dev),
+            "private_mem_bytes": k.get_work_group_info(info.PRIVATE_MEM_SIZE, self.dev),
+        }
+        if name in built.registers:
+            report["registers"] = built.registers[name]
+        return report
+
+    # ---- timing --------------------------------------------------------------------------
+    def time(self, run: Callable[[], Any]) -> float:
+        events = run()
+        events = events if isinstance(events, (list, tuple)) else [events]
+        events[-1].wait()
+        return (events[-1].profile.end - events[0].profile.start) * 1e-9
+
+    def synchronize(self) -> None:
+        self.queue.finish()
+
+    # ---- buffers per host-memory strategy --------------------------------------------------
+    def input_buffer(self, host: np.ndarray, strategy: str) -> "HostInput":
+        return HostInput(self, host, strategy)
+
+    def empty(self, shape, dtype) -> Any:
+        nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        return self.cl.Buffer(self.ctx, self.cl.mem_flags.READ_WRITE, max(nbytes, 4))
+
+    def fill(self, buffer, host_pattern: np.ndarray) -> Any:
+        """Write host_pattern over the buffer (resets and NaN poisoning)."""
+        return self.cl.enqueue_copy(self.queue, buffer, host_pattern, is_blocking=False)
+
+    def download(self, buffer, shape, dtype) -> np.ndarray:
+        out = np.empty(shape, dtype=dtype)
+        self.cl.enqueue_copy(self.queue, out, buffer, is_blocking=True)
+        return out
+
+
+class HostInput:
+    """One read-only kernel input placed by a host-memory strategy.
+
+    `arg` is what the kernel takes; `upload()` moves the host data to where the kernel reads it
+    (the per-iteration host cost the end-to-end time measures)."""
+
+    def __init__(self, device: OpenCLDevice, host: np.ndarray, strategy: str):
+        cl, ctx, mf = device.cl, device.ctx, device.cl.mem_flags
+        self.device, self.host, self.strategy = device, np.ascontiguousarray(host), strategy
+        queue = device.queue
+        nbytes = self.host.nbytes
+        if strategy in ("copy", "pinned"):
+            self.arg = cl.Buffer(ctx, mf.READ_ONLY, nbytes)
+            if strategy == "pinned":
+                self._pinned = cl.Buffer(ctx, mf.READ_ONLY | mf.ALLOC_HOST_PTR, nbytes)
+                self._staging, _ = cl.enqueue_map_buffer(
+                    queue, self._pinned, cl.map_flags.WRITE, 0, self.host.shape, self.host.dtype)
+        elif strategy == "mapped":
+            self.arg = cl.Buffer(ctx, mf.READ_ONLY | mf.ALLOC_HOST_PTR, nbytes)
+        elif strategy == "zero-copy":
+            self.arg = cl.Buffer(ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=self.host)
+        elif strategy == "svm":
+            self._svm_array = cl.csvm_empty(ctx, self.host.shape, self.host.dtype)
+            self.arg = cl.SVM(self._svm_array)
+        else:
+            raise ValueError(f"unknown host-memory strategy {strategy!r}")
+        self.upload()
+        device.synchronize()
+
+    def upload(self) -> None:
+        cl, queue = self.device.cl, self.device.queue
+        if self.strategy == "copy":
+            cl.enqueue_copy(queue, self.arg, self.host, is_blocking=False)
+        elif self.strategy == "pinned":
+            np.copyto(self._staging, self.host)
+            cl.enqueue_copy(queue, self.arg, self._staging, is_blocking=False)
+        elif self.strategy == "mapped":
+            view, _ = cl.enqueue_map_buffer(queue, self.arg, cl.map_flags.WRITE_INVALIDATE_REGION,
+                                            0, self.host.shape, self.host.dtype)
+            np.copyto(view, self.host)
+            view.base.release(queue)
+        elif self.strategy == "zero-copy":
+            # The kernel reads the host array itself; map/unmap is the synchronization the
+            # spec requires after host writes (free where memory is shared, a copy elsewhere).
+            view, _ = cl.enqueue_map_buffer(queue, self.arg, cl.map_flags.WRITE, 0,
+                                            self.host.shape, self.host.dtype)
+            view.base.release(queue)
+        elif self.strategy == "svm":
+            with self.arg.map_rw(queue) as view:
+                np.copyto(view, self.host)
+
+
+_REG_ENTRY = re.compile(r"Compiling entry function '([^']+)'")
+_REG_USED = re.compile(r"Used (\d+) registers")
+
+
+def parse_nv_registers(log: str) -> dict[str, int]:
+    """Registers per kernel from NVIDIA's `-cl-nv-verbose` build log (ptxas info lines)."""
+    registers, current = {}, None
+    for line in log.splitlines():
+        entry = _REG_ENTRY.search(line)
+        if entry:
+            current = entry.group(1)
+        used = _REG_USED.search(line)
+        if used and current:
+            registers[current] = int(used.group(1))
+    return registers
+
+
+def _safe(get: Callable[[], Any], default: Any) -> Any:
+    try:
+        return get()
+    except Exception:
+        return default

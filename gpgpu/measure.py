@@ -1,0 +1,128 @@
+"""How one cell is measured (DESIGN.md): verify before timing, warm up, repeat to a noise target
+or a time budget with the device timer, verify again, then time end to end where it applies."""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+from gpgpu.errors import KernelBuildError, Skip
+from gpgpu.stats import Stats
+from gpgpu.workloads.spec import Cell, Launch, Workload
+
+
+@dataclass(frozen=True)
+class MeasureConfig:
+    """The stopping rule: at least `min_samples`, then stop once the median's relative standard
+    error is under `noise_target`, or the `budget_s` is spent (with at least 3 samples), or after
+    4 x budget whatever the count."""
+
+    warmup: int = 2
+    min_samples: int = 10
+    max_samples: int = 2000
+    budget_s: float = 1.0
+    noise_target: float = 0.005
+    end_to_end_budget_s: float = 0.5
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "MeasureConfig":
+        return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
+
+
+def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dict,
+            config: MeasureConfig) -> dict[str, Any]:
+    """Everything stored for one cell. Never raises for a cell-level problem."""
+    record: dict[str, Any] = {"timer": device.info.timer}
+    try:
+        setup = workload.setup_for(cell.variant, cell.backend)
+        launch = setup(cell, device, inputs)
+    except Skip as skip:
+        return {**record, "status": "skipped", "reason": skip.reason}
+    except KernelBuildError as exc:
+        return {**record, "status": "failed", "reason": str(exc),
+                "error": {"build_log": exc.log, "options": exc.options, "source": exc.source_path}}
+    except Exception as exc:  # a driver or setup error is this cell's failure, not the run's
+        return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+    try:
+        return {**record, **_verify_and_time(cell, workload, device, launch, inputs, reference, config)}
+    except Skip as skip:
+        return {**record, "status": "skipped", "reason": skip.reason}
+    except Exception as exc:
+        return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+
+
+def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config) -> dict:
+    out: dict[str, Any] = {"occupancy": launch.occupancy, "launch_shape": launch.launch_shape}
+    if launch.own_traffic is not None:
+        out["own_traffic"] = {"bytes_read": launch.own_traffic.bytes_read,
+                              "bytes_written": launch.own_traffic.bytes_written}
+    before = _run_and_check(cell, workload, device, launch, inputs, reference)
+    out["check"] = before.as_dict()
+    if not before.ok:
+        return {**out, "status": "failed", "reason": f"verification failed before timing: {before.detail}"}
+    samples = _time_kernel(device, launch, config)
+    after = _run_and_check(cell, workload, device, launch, inputs, reference)
+    out["check_after"] = after.as_dict()
+    out["samples"] = samples
+    out["stats"] = Stats.from_samples(samples).as_dict()
+    if not after.ok:
+        return {**out, "status": "failed", "reason": f"verification failed after timing: {after.detail}"}
+    if launch.end_to_end is not None:
+        e2e = _time_end_to_end(device, launch, config)
+        out["end_to_end"] = {"samples": e2e, "stats": Stats.from_samples(e2e).as_dict(), "timer": "wall+sync"}
+    return {**out, "status": "verified", "reason": ""}
+
+
+def _run_and_check(cell, workload, device, launch: Launch, inputs, reference):
+    if launch.reset:
+        launch.reset()
+    launch.run()
+    device.synchronize()
+    return workload.check(cell, inputs, reference, launch.outputs(), launch.launch_shape)
+
+
+def _time_kernel(device, launch: Launch, config: MeasureConfig) -> list[float]:
+    for _ in range(config.warmup):
+        if launch.reset:
+            launch.reset()
+        launch.run()
+    device.synchronize()
+    samples: list[float] = []
+    start = time.perf_counter()
+    while len(samples) < config.max_samples:
+        if launch.reset:
+            launch.reset()  # untimed: the device timer covers `run` only
+        samples.append(device.time(launch.run))
+        if _should_stop(samples, time.perf_counter() - start, config):
+            break
+    return samples
+
+
+def _should_stop(samples: list[float], elapsed: float, config: MeasureConfig) -> bool:
+    n = len(samples)
+    if elapsed >= 4 * config.budget_s or (elapsed >= config.budget_s and n >= 3):
+        return True
+    if n < config.min_samples:
+        return False
+    return Stats.from_samples(samples).median_rel_error <= config.noise_target
+
+
+def _time_end_to_end(device, launch: Launch, config: MeasureConfig) -> list[float]:
+    launch.end_to_end()  # warm-up
+    device.synchronize()
+    samples: list[float] = []
+    start = time.perf_counter()
+    while len(samples) < 3 or (time.perf_counter() - start < config.end_to_end_budget_s
+                               and len(samples) < config.max_samples):
+        t0 = time.perf_counter()
+        launch.end_to_end()
+        device.synchronize()
+        samples.append(time.perf_counter() - t0)
+    return samples
+
+
+def _one_line(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}".strip().splitlines()
+    return text[0][:400] if text else type(exc).__name__

@@ -1,0 +1,39 @@
+"""Ceilings in OpenCL C (kernels/ceiling/ceiling.cl)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.workloads.ceiling import defines, fma_groups, stream_groups
+from gpgpu.workloads.reduce.geometry import require_local_size
+from gpgpu.workloads.spec import Cell, Launch
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    p, info = cell.p, device.info
+    ls = p["local_size"]
+    require_local_size(ls, info.max_work_group_size, "the device's max work-group size")
+    built = device.build("ceiling/ceiling.cl", defines(cell))
+    name = f"ceiling_{cell.variant}"
+    kernel = built.kernel(name)
+    report = device.kernel_report(built, name)
+    x = device.input_buffer(inputs["x"], "copy")
+    q = device.queue
+    if cell.variant == "fma":
+        groups, count, args_n = fma_groups(cell), p["n"], np.uint32(p["n"])
+    else:
+        groups, args_n = stream_groups(cell), np.uint32(p["n"] // 4)
+        count = p["n"] if cell.variant == "copy" else groups * ls
+    out = device.empty(count, np.float32)
+    device.fill(out, np.full(count, np.nan, np.float32))
+    run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, args_n)  # noqa: E731
+    return Launch(
+        run=run,
+        outputs=lambda: {"result": device.download(out, (count,), np.float32)},
+        occupancy=occupancy.describe(info, ls, report.get("registers"), report["local_mem_bytes"]),
+        launch_shape={"global_size": groups * ls, "local_size": ls},
+    )
+
+
+IMPLEMENTATIONS = {"read": setup, "copy": setup, "fma": setup}

@@ -1,0 +1,119 @@
+"""`reduce`: sum, min, max and dot of float32 vectors.
+
+Tolerance (DESIGN.md, portability traps): min/max are bit-exact; the integer-valued case is exact
+for every order; sum/dot of normal inputs are bounded by the longest serial chain of additions the
+variant performs: (ceil(log2 n) + chain + 2) * 2^-24 * sum|x_i| against float64.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gpgpu.axes import Axis
+from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
+from gpgpu.errors import Skip
+from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
+
+OPS = ("sum", "min", "max", "dot")
+IDENTITY = {"sum": 0.0, "dot": 0.0, "min": math.inf, "max": -math.inf}
+
+AXES = [
+    Axis("n", "pow2", (2**20,), minimum=2**10, maximum=2**28, help="vector length"),
+    Axis("op", "str", ("sum",), choices=OPS),
+    Axis("data", "str", ("normal",), choices=("normal", "integer"),
+         help="normal: mean-zero float32; integer: integer-valued, exact in any order"),
+    Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
+    Axis("local_size", "int", (256,), minimum=1, maximum=1024, help="work-group size"),
+    Axis("items_per_thread", "int", (16,), minimum=1, maximum=65536),
+    Axis("access", "str", ("strided",), choices=("strided", "contiguous"),
+         help="strided: grid-stride (coalesced on GPUs); contiguous: one chunk per work-item"),
+    Axis("finish", "str", ("two-pass",), choices=("two-pass", "atomic"),
+         help="combine work-group results by a second pass or one atomic per work-group"),
+]
+
+VARIANTS = [
+    Variant("atomic", "every element combined into one global value by an atomic (scatter)",
+            ("local_size",), accumulates=True),
+    Variant("tree-local", "work-group tree in local/shared memory, first add during load; two passes",
+            ("local_size",)),
+    Variant("coarsened", "each work-item folds items_per_thread elements, then a work-group tree",
+            ("local_size", "items_per_thread", "access", "finish"), accumulates=True),
+    Variant("subgroup", "coarsened loop, then subgroup / warp-shuffle reductions; two passes",
+            ("local_size", "items_per_thread")),
+    Variant("vec4", "coarsened loop over float4 loads, then a work-group tree; two passes",
+            ("local_size", "items_per_thread", "access")),
+    Variant("library", "the library call: numpy, jnp, cupy (CUB), Warp's array_sum (CUB)",
+            baseline=True),
+]
+
+
+class Reduce(Workload):
+    def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        n, op = params["n"], params["op"]
+        if params["data"] == "normal":
+            draw = lambda: rng.standard_normal(n, dtype=np.float32)  # noqa: E731
+        else:
+            bound = integer_bound(n, op)
+            if bound < 1:
+                raise Skip(f"integer-exact {op} needs n * max|x| < 2^24; n={n} is too long")
+            draw = lambda: rng.integers(-bound, bound + 1, n).astype(np.float32)  # noqa: E731
+        inputs = {"x": draw()}
+        if op == "dot":
+            inputs["y"] = draw()
+        return inputs
+
+    def reference(self, params: dict, inputs: dict) -> dict:
+        x = inputs["x"]
+        op = params["op"]
+        if op == "sum":
+            value, magnitude = math.fsum(x.astype(np.float64)), float(np.abs(x, dtype=np.float64).sum())
+        elif op == "dot":
+            prod = x.astype(np.float64) * inputs["y"].astype(np.float64)
+            value, magnitude = math.fsum(prod), float(np.abs(prod).sum())
+        else:
+            value = float(x.min() if op == "min" else x.max())
+            magnitude = abs(value)
+        return {"result": value, "magnitude": magnitude}
+
+    def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
+              launch_shape: dict | None = None) -> Check:
+        p = cell.p
+        got = np.asarray(outputs["result"], dtype=np.float32).reshape(-1)
+        if got.size != 1:
+            return Check(False, math.inf, math.inf, 0.0, f"expected one value, got {got.size}")
+        value = float(got[0])
+        want = reference["result"]
+        err = abs(value - want) if math.isfinite(value) else math.inf
+        rel = err / abs(want) if want else err
+        exact = p["op"] in ("min", "max") or p["data"] == "integer"
+        if exact:
+            want32 = float(np.float32(want))
+            ok = math.isfinite(value) and value == want32
+            return Check(ok, err, rel, 0.0, "bit-exact" if ok else f"got {value!r}, want {want32!r}")
+        chain = (launch_shape or {}).get("serial_chain", p["n"])
+        tol = (math.ceil(math.log2(p["n"])) + chain + 2) * 2.0**-24 * reference["magnitude"]
+        tol += abs(want) * 2.0**-24  # the float32 rounding of the result itself
+        ok = math.isfinite(value) and err <= tol
+        return Check(ok, err, rel, tol, f"serial chain {chain}")
+
+    def traffic(self, cell: Cell) -> Traffic:
+        n, vectors = cell.p["n"], 2 if cell.p["op"] == "dot" else 1
+        return Traffic(bytes_read=4 * n * vectors, bytes_written=4, flops=n * vectors, kind="read")
+
+
+def integer_bound(n: int, op: str) -> int:
+    """Largest |x| for which every partial sum of n terms stays exactly representable."""
+    limit = (2**24 - 1) // n
+    return math.isqrt(limit) if op == "dot" else limit
+
+
+WORKLOAD = Reduce(
+    "reduce",
+    "sum, min, max and dot of float32 vectors",
+    AXES,
+    problem_axes=("n", "op", "data", "host_memory"),
+    variants=VARIANTS,
+    input_axes=("n", "op", "data"),
+)

@@ -1,0 +1,76 @@
+"""Launch geometry shared by every language, so the three implementations do the same work."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gpgpu.errors import Skip
+from gpgpu.workloads.spec import Cell, Traffic
+
+OP_CODE = {"sum": 0, "min": 1, "max": 2, "dot": 3}
+ACCUMULATORS = 4  # independent accumulators in the coarsened loop (kernels define the same)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Work-groups of pass 1, partials it writes, and what the check and traffic model need."""
+
+    local_size: int
+    groups: int  # work-groups of pass 1
+    items_per_thread: int
+    partials: int  # values pass 1 writes (0 when it finishes with atomics)
+    serial_chain: int  # longest chain of dependent additions (sum tolerance)
+    own_traffic: Traffic
+
+    @property
+    def global_size(self) -> int:
+        return self.groups * self.local_size
+
+
+def plan(cell: Cell) -> Plan:
+    p = cell.p
+    n, variant = p["n"], cell.variant
+    ls = p.get("local_size", 1)
+    vectors = 2 if p["op"] == "dot" else 1
+    read = 4 * n * vectors
+    if variant == "atomic":
+        groups = math.ceil(n / ls)
+        # every element is one atomic read-modify-write of the same word
+        return Plan(ls, groups, 1, 0, n, Traffic(read + 8 * n, 4))
+    if variant == "tree-local":
+        groups = math.ceil(n / (2 * ls))
+        return _two_pass(ls, groups, 1, 2, read)
+    ipt = p["items_per_thread"]
+    elements = n // 4 if variant == "vec4" else n
+    groups = math.ceil(math.ceil(elements / ipt) / ls)
+    per_thread_chain = ipt if variant == "vec4" else math.ceil(ipt / ACCUMULATORS) + ACCUMULATORS
+    if variant == "subgroup":
+        per_thread_chain = ipt
+    if p.get("finish") == "atomic":
+        return Plan(ls, groups, ipt, 0, per_thread_chain + groups, Traffic(read + 8 * groups, 4))
+    return _two_pass(ls, groups, ipt, per_thread_chain, read)
+
+
+def _two_pass(ls: int, groups: int, ipt: int, per_thread_chain: int, read: int) -> Plan:
+    second_chain = math.ceil(groups / ls)
+    own = Traffic(read + 4 * groups * 2, 4)  # partials written by pass 1 and read by pass 2
+    return Plan(ls, groups, ipt, groups, per_thread_chain + second_chain, own)
+
+
+def require_local_size(ls: int, limit: int | None, what: str) -> None:
+    """A launch size the kernel cannot take is a skip with the reason, not a failure."""
+    if limit is not None and ls > limit:
+        raise Skip(f"local_size={ls} exceeds {what} ({limit})")
+
+
+def defines(cell: Cell, pl: Plan, use_subgroups: bool = False) -> dict[str, int]:
+    p = cell.p
+    return {
+        "OP": OP_CODE[p["op"]],
+        "LOCAL_SIZE": pl.local_size,
+        "ITEMS_PER_THREAD": pl.items_per_thread,
+        "ACCESS_CONTIGUOUS": int(p.get("access") == "contiguous"),
+        "FINISH_ATOMIC": int(p.get("finish") == "atomic"),
+        "USE_SUBGROUPS": int(use_subgroups),
+    }

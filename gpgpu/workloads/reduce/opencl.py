@@ -1,0 +1,86 @@
+"""reduce in OpenCL C (kernels/reduce/reduce.cl)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.errors import Skip
+from gpgpu.workloads.reduce import IDENTITY
+from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNEL_FILE = "reduce/reduce.cl"
+PASS1 = {"atomic": "reduce_atomic", "tree-local": "reduce_tree", "coarsened": "reduce_coarse",
+         "vec4": "reduce_vec4", "subgroup": "reduce_subgroup"}
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    p, info = cell.p, device.info
+    reason = info.host_memory.get(p["host_memory"])
+    if reason:
+        raise Skip(f"host_memory={p['host_memory']}: {reason}")
+    use_subgroups = cell.variant == "subgroup"
+    if use_subgroups and not info.features.get("subgroups"):
+        raise Skip(f"{info.name} has no cl_khr_subgroups")
+    pl = plan(cell)
+    require_local_size(pl.local_size, info.max_work_group_size, "the device's max work-group size")
+    built = device.build(KERNEL_FILE, defines(cell, pl, use_subgroups))
+    pass1 = built.kernel(PASS1[cell.variant])
+    report = device.kernel_report(built, PASS1[cell.variant])
+    require_local_size(pl.local_size, report["max_work_group_size"], "this kernel's work-group limit")
+
+    x = device.input_buffer(inputs["x"], p["host_memory"])
+    y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
+    out = device.empty(1, np.float32)
+    partials = device.empty(max(pl.partials, 1), np.float32)
+    device.fill(out, np.full(1, np.nan, np.float32))  # poisoned: a kernel that writes nothing fails
+    device.fill(partials, np.full(max(pl.partials, 1), np.nan, np.float32))
+
+    elements = p["n"] // 4 if cell.variant == "vec4" else p["n"]
+    target = partials if pl.partials else out
+    args = (x.arg, y.arg, target, np.uint32(elements))
+    finish = built.kernel("reduce_partials") if pl.partials else None
+    q = device.queue
+
+    def run():
+        first = pass1(q, (pl.global_size,), (pl.local_size,), *args)
+        if finish is None:
+            return first
+        return [first, finish(q, (pl.local_size,), (pl.local_size,), partials, out, np.uint32(pl.partials))]
+
+    identity = np.full(1, IDENTITY[p["op"]], np.float32)
+    reset = (lambda: device.fill(out, identity)) if pl.partials == 0 else None
+
+    def end_to_end():
+        x.upload()
+        if y is not x:
+            y.upload()
+        if reset:
+            reset()
+        run()
+        device.download(out, (1,), np.float32)
+
+    return Launch(
+        run=run,
+        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
+        reset=reset,
+        end_to_end=end_to_end,
+        own_traffic=pl.own_traffic,
+        occupancy=occupancy.describe(info, pl.local_size, report.get("registers"),
+                                     report["local_mem_bytes"], **_without(report, "registers")),
+        launch_shape=_shape(pl),
+    )
+
+
+def _shape(pl: Plan) -> dict:
+    return {"global_size": pl.global_size, "local_size": pl.local_size, "groups": pl.groups,
+            "partials": pl.partials, "serial_chain": pl.serial_chain}
+
+
+def _without(report: dict, key: str) -> dict:
+    return {k: v for k, v in report.items() if k != key and k != "local_mem_bytes"}
+
+
+IMPLEMENTATIONS = {name: setup for name in PASS1}
+UNSUPPORTED: dict[str, str] = {}

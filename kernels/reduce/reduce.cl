@@ -1,0 +1,165 @@
+// Reductions (sum / min / max / dot) of float32 vectors.
+// Injected by the harness (-D): OP (0 sum, 1 min, 2 max, 3 dot), LOCAL_SIZE, ITEMS_PER_THREAD,
+// ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FINISH_ATOMIC (0 / 1),
+// USE_SUBGROUPS (0 / 1).
+
+#if OP == 0
+#define IDENTITY 0.0f
+#define COMBINE(a, b) ((a) + (b))
+#elif OP == 1
+#define IDENTITY INFINITY
+#define COMBINE(a, b) fmin((a), (b))
+#elif OP == 2
+#define IDENTITY (-INFINITY)
+#define COMBINE(a, b) fmax((a), (b))
+#else
+#define IDENTITY 0.0f
+#define COMBINE(a, b) ((a) + (b))
+#endif
+
+// The element fed into the reduction: x[i], or x[i] * y[i] for a dot product.
+#if OP == 3
+#define LOAD(i) (x[(i)] * y[(i)])
+#define LOAD4(i) (vload4((i), x) * vload4((i), y))
+#else
+#define LOAD(i) (x[(i)])
+#define LOAD4(i) (vload4((i), x))
+#endif
+
+#define ACCUMULATORS 4
+
+// Smallest power of two >= LOCAL_SIZE, so the tree also works for non-power-of-two groups.
+#define TREE_TOP (LOCAL_SIZE <= 32 ? 32 : LOCAL_SIZE <= 64 ? 64 : LOCAL_SIZE <= 128 ? 128 : \
+                  LOCAL_SIZE <= 256 ? 256 : LOCAL_SIZE <= 512 ? 512 : 1024)
+
+// OpenCL 1.2 has no float atomics: a compare-and-swap loop over the float's bits.
+inline void atomic_combine(volatile __global float* target, float value) {
+    union { unsigned int u; float f; } seen, wanted;
+    seen.f = *target;
+    while (1) {
+        wanted.f = COMBINE(seen.f, value);
+        if (wanted.u == seen.u) return;  // min/max: nothing to change
+        unsigned int old = atomic_cmpxchg((volatile __global unsigned int*)target, seen.u, wanted.u);
+        if (old == seen.u) return;
+        seen.u = old;
+    }
+}
+
+// Work-group tree with sequential addressing; the result is valid in work-item 0.
+inline float group_reduce(__local float* scratch, float value) {
+    const int lid = get_local_id(0);
+    scratch[lid] = value;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int stride = TREE_TOP / 2; stride > 0; stride >>= 1) {
+        if (lid < stride && lid + stride < LOCAL_SIZE)
+            scratch[lid] = COMBINE(scratch[lid], scratch[lid + stride]);
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+    return scratch[0];
+}
+
+inline void write_group_result(__global float* out, float value) {
+#if FINISH_ATOMIC
+    if (get_local_id(0) == 0) atomic_combine(out, value);
+#else
+    if (get_local_id(0) == 0) out[get_group_id(0)] = value;
+#endif
+}
+
+__kernel void reduce_atomic(const __global float* x, const __global float* y,
+                            volatile __global float* out, const unsigned int n) {
+    const size_t i = get_global_id(0);
+    if (i < n) atomic_combine(out, LOAD(i));
+}
+
+// Pass 1 of the tree: each work-item adds two elements while loading (Harris kernel 4).
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_tree(const __global float* x, const __global float* y, __global float* partials,
+                 const unsigned int n) {
+    __local float scratch[LOCAL_SIZE];
+    const size_t base = get_group_id(0) * (2 * LOCAL_SIZE) + get_local_id(0);
+    float value = base < n ? LOAD(base) : IDENTITY;
+    if (base + LOCAL_SIZE < n) value = COMBINE(value, LOAD(base + LOCAL_SIZE));
+    const float total = group_reduce(scratch, value);
+    if (get_local_id(0) == 0) partials[get_group_id(0)] = total;
+}
+
+// Pass 2 of every two-pass variant: one work-group folds the partials (no LOAD: dot is a sum now).
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_partials(const __global float* partials, __global float* out, const unsigned int m) {
+    __local float scratch[LOCAL_SIZE];
+    float value = IDENTITY;
+    for (unsigned int i = get_local_id(0); i < m; i += LOCAL_SIZE)
+        value = COMBINE(value, partials[i]);
+    const float total = group_reduce(scratch, value);
+    if (get_local_id(0) == 0) out[0] = total;
+}
+
+// Index of the k-th element a work-item folds, for either access pattern.
+#if ACCESS_CONTIGUOUS
+#define ELEMENT(gid, k, stride) ((gid) * ITEMS_PER_THREAD + (k))
+#else
+#define ELEMENT(gid, k, stride) ((gid) + (k) * (stride))
+#endif
+
+// Coarsened loop with several independent accumulators (so adds overlap), then the tree.
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_coarse(const __global float* x, const __global float* y, __global float* out,
+                   const unsigned int n) {
+    __local float scratch[LOCAL_SIZE];
+    const size_t gid = get_global_id(0), stride = get_global_size(0);
+    float acc[ACCUMULATORS];
+    for (int a = 0; a < ACCUMULATORS; ++a) acc[a] = IDENTITY;
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        const size_t i = ELEMENT(gid, k, stride);
+        if (i < n) acc[k % ACCUMULATORS] = COMBINE(acc[k % ACCUMULATORS], LOAD(i));
+    }
+    float value = acc[0];
+    for (int a = 1; a < ACCUMULATORS; ++a) value = COMBINE(value, acc[a]);
+    write_group_result(out, group_reduce(scratch, value));
+}
+
+// float4 loads: n4 = n / 4 vectors; the four lanes are four accumulators.
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_vec4(const __global float* x, const __global float* y, __global float* out,
+                 const unsigned int n4) {
+    __local float scratch[LOCAL_SIZE];
+    const size_t gid = get_global_id(0), stride = get_global_size(0);
+    float4 acc = (float4)(IDENTITY);
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        const size_t i = ELEMENT(gid, k, stride);
+        if (i < n4) acc = COMBINE(acc, LOAD4(i));
+    }
+    const float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    write_group_result(out, group_reduce(scratch, value));
+}
+
+#if USE_SUBGROUPS
+#pragma OPENCL EXTENSION cl_khr_subgroups : enable
+#if OP == 1
+#define SUBGROUP_REDUCE sub_group_reduce_min
+#elif OP == 2
+#define SUBGROUP_REDUCE sub_group_reduce_max
+#else
+#define SUBGROUP_REDUCE sub_group_reduce_add
+#endif
+// Grid-stride loop, subgroup reduction in registers, one local slot per subgroup, then the tree.
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_subgroup(const __global float* x, const __global float* y, __global float* out,
+                     const unsigned int n) {
+    __local float scratch[LOCAL_SIZE];
+    const size_t gid = get_global_id(0), stride = get_global_size(0);
+    float value = IDENTITY;
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        const size_t i = gid + k * stride;
+        if (i < n) value = COMBINE(value, LOAD(i));
+    }
+    value = SUBGROUP_REDUCE(value);
+    const int lid = get_local_id(0);
+    scratch[lid] = IDENTITY;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (get_sub_group_local_id() == 0) scratch[get_sub_group_id()] = value;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    write_group_result(out, group_reduce(scratch, scratch[lid]));
+}
+#endif
