@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterable
 
 from gpgpu.errors import BadInput, GpgpuError
@@ -77,17 +76,6 @@ def format_value(axis: Axis | None, value: object) -> str:
 def format_state(axes: dict[str, Axis], params: dict[str, object]) -> str:
     """`n=2^20 local_size=256`, in the order the axes were declared."""
     return " ".join(f"{k}={format_value(axes.get(k), v)}" for k, v in params.items())
-
-
-@dataclass
-class AxisValues:
-    """Values chosen for each axis of one variant, in declaration order."""
-
-    values: dict[str, tuple] = field(default_factory=dict)
-
-    def product(self) -> list[dict[str, object]]:
-        names = list(self.values)
-        return [dict(zip(names, combo)) for combo in itertools.product(*self.values.values())]
 
 
 def parse_set_option(text: str) -> tuple[str, list[str]]:

@@ -59,6 +59,10 @@ class DeviceInfo:
         basis = [self.slug, self.name, self.driver_version, self.compute_units, socket.gethostname()]
         return hashlib.sha1(json.dumps(basis).encode()).hexdigest()[:16]
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "DeviceInfo":
+        return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
+
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
         data["hardware"] = self.hardware

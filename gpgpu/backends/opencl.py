@@ -196,8 +196,8 @@ class OpenCLDevice(Device):
         try:
             program = cl.Program(self.ctx, source).build(options=options, cache_dir=False)
         except cl.RuntimeError as exc:
-            log = getattr(exc, "what", lambda: str(exc))()
-            raise KernelBuildError(str(kernelsrc.path(kernel)), options, str(log)) from None
+            # pyopencl's message carries the compiler log of every device it built for
+            raise KernelBuildError(str(kernelsrc.path(kernel)), options, str(exc)) from None
         log = program.get_build_info(self.dev, cl.program_build_info.LOG) or ""
         registers = parse_nv_registers(log)
         try:
@@ -240,9 +240,9 @@ class OpenCLDevice(Device):
         nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
         return self.cl.Buffer(self.ctx, self.cl.mem_flags.READ_WRITE, max(nbytes, 4))
 
-    def fill(self, buffer, host_pattern: np.ndarray) -> Any:
-        """Write host_pattern over the buffer (resets and NaN poisoning)."""
-        return self.cl.enqueue_copy(self.queue, buffer, host_pattern, is_blocking=False)
+    def fill(self, buffer, value: float, count: int) -> Any:
+        """Set `count` float32 values of the buffer to `value` on the device (resets, poisoning)."""
+        return self.cl.enqueue_fill_buffer(self.queue, buffer, np.float32(value), 0, 4 * count)
 
     def download(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype=dtype)

@@ -51,7 +51,7 @@ void ceiling_fma(const __global float* x, __global float* out, const unsigned in
     float a[FMA_CHAINS];
     for (int c = 0; c < FMA_CHAINS; ++c) a[c] = x[gid] + 0.125f * c;
     for (int it = 0; it < FMA_ITERATIONS; ++it)
-        for (int c = 0; c < FMA_CHAINS; ++c) a[c] = fma(a[c], FMA_M, FMA_C);
+        for (int c = 0; c < FMA_CHAINS; ++c) a[c] = a[c] * FMA_M + FMA_C;  // PoCL lowers fma() to a slow libm call; contraction is allowed
     float total = 0.0f;
     for (int c = 0; c < FMA_CHAINS; ++c) total += a[c];
     out[gid] = total;

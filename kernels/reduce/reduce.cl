@@ -163,3 +163,31 @@ void reduce_subgroup(const __global float* x, const __global float* y, __global 
     write_group_result(out, group_reduce(scratch, scratch[lid]));
 }
 #endif
+
+// Private memory only: float4 loads into four float4 accumulators, no local memory and no
+// barriers; every work-item writes its own partial (CPU devices run this as one tight loop).
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_private(const __global float* x, const __global float* y, __global float* partials,
+                    const unsigned int n4) {
+    const size_t gid = get_global_id(0), stride = get_global_size(0);
+    float4 acc0 = (float4)(IDENTITY), acc1 = acc0, acc2 = acc0, acc3 = acc0;
+    int k = 0;
+    for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
+        const size_t i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
+        const size_t i2 = ELEMENT(gid, k + 2, stride), i3 = ELEMENT(gid, k + 3, stride);
+        if (i3 < n4) {
+            acc0 = COMBINE(acc0, LOAD4(i0)); acc1 = COMBINE(acc1, LOAD4(i1));
+            acc2 = COMBINE(acc2, LOAD4(i2)); acc3 = COMBINE(acc3, LOAD4(i3));
+        } else {
+            if (i0 < n4) acc0 = COMBINE(acc0, LOAD4(i0));
+            if (i1 < n4) acc1 = COMBINE(acc1, LOAD4(i1));
+            if (i2 < n4) acc2 = COMBINE(acc2, LOAD4(i2));
+        }
+    }
+    for (; k < ITEMS_PER_THREAD; ++k) {
+        const size_t i = ELEMENT(gid, k, stride);
+        if (i < n4) acc0 = COMBINE(acc0, LOAD4(i));
+    }
+    const float4 acc = COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3));
+    partials[gid] = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+}

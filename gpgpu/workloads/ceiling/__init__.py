@@ -52,16 +52,17 @@ class Ceiling(Workload):
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               launch_shape: dict | None = None) -> Check:
         out = np.asarray(outputs["result"])
-        if not np.all(np.isfinite(out)):
-            return Check(False, math.inf, math.inf, 0.0, "non-finite output")
         if cell.variant == "read":
+            if not np.all(np.isfinite(out)):
+                return Check(False, math.inf, math.inf, 0.0, "non-finite output")
             total = math.fsum(out.astype(np.float64))
             err = abs(total - reference["total"])
             return Check(err == 0, err, err / reference["total"], 0.0, "exact integer sum")
         if cell.variant == "copy":
+            if np.array_equal(out, inputs["x"]):  # no temporaries the size of the working set
+                return Check(True, 0.0, 0.0, 0.0, "bit-exact copy")
             bad = int(np.count_nonzero(out != inputs["x"]))
-            err = float(np.max(np.abs(out - inputs["x"])))
-            return Check(bad == 0, err, err, 0.0, f"{bad} elements differ")
+            return Check(False, math.inf, math.inf, 0.0, f"{bad} elements differ")
         want = fma_reference(inputs["x"][: out.size])
         err = float(np.max(np.abs(out - want)))
         return Check(err <= 1e-3, err, err, 1e-3, f"{FMA_ITERATIONS} iterations x {FMA_CHAINS} chains")

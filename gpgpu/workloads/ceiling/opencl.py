@@ -26,7 +26,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         groups, args_n = stream_groups(cell), np.uint32(p["n"] // 4)
         count = p["n"] if cell.variant == "copy" else groups * ls
     out = device.empty(count, np.float32)
-    device.fill(out, np.full(count, np.nan, np.float32))
+    device.fill(out, np.nan, count)
     run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, args_n)  # noqa: E731
     return Launch(
         run=run,

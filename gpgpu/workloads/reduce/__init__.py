@@ -44,6 +44,8 @@ VARIANTS = [
             ("local_size", "items_per_thread")),
     Variant("vec4", "coarsened loop over float4 loads, then a work-group tree; two passes",
             ("local_size", "items_per_thread", "access")),
+    Variant("private", "float4 loads into private accumulators only (no local memory, no "
+            "barriers), one partial per work-item; two passes", ("local_size", "items_per_thread", "access")),
     Variant("library", "the library call: numpy, jnp, cupy (CUB), Warp's array_sum (CUB)",
             baseline=True),
 ]
@@ -67,11 +69,14 @@ class Reduce(Workload):
     def reference(self, params: dict, inputs: dict) -> dict:
         x = inputs["x"]
         op = params["op"]
+        # float64 pairwise sums: error ~1e-16 relative, far below any float32 tolerance, and
+        # exact for the integer-valued case (every partial sum < 2^53).
         if op == "sum":
-            value, magnitude = math.fsum(x.astype(np.float64)), float(np.abs(x, dtype=np.float64).sum())
+            value = float(np.sum(x, dtype=np.float64))
+            magnitude = float(np.abs(x).sum(dtype=np.float64))
         elif op == "dot":
-            prod = x.astype(np.float64) * inputs["y"].astype(np.float64)
-            value, magnitude = math.fsum(prod), float(np.abs(prod).sum())
+            prod = x.astype(np.float64) * inputs["y"]
+            value, magnitude = float(prod.sum()), float(np.abs(prod).sum())
         else:
             value = float(x.min() if op == "min" else x.max())
             magnitude = abs(value)

@@ -42,7 +42,12 @@ def plan(cell: Cell) -> Plan:
         groups = math.ceil(n / (2 * ls))
         return _two_pass(ls, groups, 1, 2, read)
     ipt = p["items_per_thread"]
-    elements = n // 4 if variant == "vec4" else n
+    elements = n // 4 if variant in ("vec4", "private") else n
+    if variant == "private":
+        groups = math.ceil(math.ceil(elements / ipt) / ls)
+        # four float4 accumulators: each lane chain is ipt / 4 long; every work-item writes
+        pl = _two_pass(ls, groups * ls, ipt, math.ceil(ipt / 4) + 4, read)
+        return Plan(ls, groups, ipt, pl.partials, pl.serial_chain, pl.own_traffic)
     groups = math.ceil(math.ceil(elements / ipt) / ls)
     per_thread_chain = ipt if variant == "vec4" else math.ceil(ipt / ACCUMULATORS) + ACCUMULATORS
     if variant == "subgroup":

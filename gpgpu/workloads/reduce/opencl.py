@@ -12,7 +12,7 @@ from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
 PASS1 = {"atomic": "reduce_atomic", "tree-local": "reduce_tree", "coarsened": "reduce_coarse",
-         "vec4": "reduce_vec4", "subgroup": "reduce_subgroup"}
+         "vec4": "reduce_vec4", "subgroup": "reduce_subgroup", "private": "reduce_private"}
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -34,10 +34,10 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
     out = device.empty(1, np.float32)
     partials = device.empty(max(pl.partials, 1), np.float32)
-    device.fill(out, np.full(1, np.nan, np.float32))  # poisoned: a kernel that writes nothing fails
-    device.fill(partials, np.full(max(pl.partials, 1), np.nan, np.float32))
+    device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
+    device.fill(partials, np.nan, max(pl.partials, 1))
 
-    elements = p["n"] // 4 if cell.variant == "vec4" else p["n"]
+    elements = p["n"] // 4 if cell.variant in ("vec4", "private") else p["n"]
     target = partials if pl.partials else out
     args = (x.arg, y.arg, target, np.uint32(elements))
     finish = built.kernel("reduce_partials") if pl.partials else None
@@ -49,8 +49,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             return first
         return [first, finish(q, (pl.local_size,), (pl.local_size,), partials, out, np.uint32(pl.partials))]
 
-    identity = np.full(1, IDENTITY[p["op"]], np.float32)
-    reset = (lambda: device.fill(out, identity)) if pl.partials == 0 else None
+    identity = IDENTITY[p["op"]]
+    reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
 
     def end_to_end():
         x.upload()

@@ -1,0 +1,160 @@
+"""`gpgpu devices | run | show`: the command line. Errors print as one line and exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Any
+
+from gpgpu import matrix as matrix_mod
+from gpgpu import results, runner, tables
+from gpgpu.axes import parse_set_option
+from gpgpu.errors import GpgpuError
+
+EXIT_USAGE = 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args, argv)
+    except GpgpuError as exc:
+        print(f"gpgpu: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("gpgpu: interrupted", file=sys.stderr)
+        return 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gpgpu", description=__doc__)
+    sub = parser.add_subparsers(dest="command")
+
+    devices = sub.add_parser("devices", help="list every backend and device with its limits")
+    devices.add_argument("--json", action="store_true")
+    devices.set_defaults(func=cmd_devices)
+
+    run = sub.add_parser("run", help="measure a benchmark matrix")
+    source = run.add_mutually_exclusive_group()
+    source.add_argument("--quick", action="store_true", help="the quick preset (benchmarks/quick.toml)")
+    source.add_argument("--matrix", help="a matrix file (benchmarks/quick.toml, cpu.toml, gpu.toml, ...)")
+    run.add_argument("--workload", action="append", default=[], help="only this workload (repeatable)")
+    run.add_argument("--variant", action="append", default=[], help="only this variant (repeatable)")
+    run.add_argument("--backend", action="append", default=[], help="only this backend (repeatable)")
+    run.add_argument("--device", action="append", default=[], help="only this device slug or prefix")
+    run.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2",
+                     help="override an axis in every sweep")
+    run.add_argument("--db", default=None, help=f"results database (default {results.DEFAULT_DB})")
+    run.add_argument("--seed", type=int, default=1234)
+    run.add_argument("--timeout", type=float, default=None, help="per-cell timeout in seconds")
+    run.add_argument("--budget", type=float, default=None, help="timing budget per cell in seconds")
+    run.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
+                     help="continue an interrupted run, skipping the cells it already holds")
+    run.add_argument("--no-ceilings", action="store_true", help="skip the per-device ceilings")
+    run.add_argument("--kernel-dir", default=None, help=argparse.SUPPRESS)  # tests: broken kernels
+    run.add_argument("--json", action="store_true")
+    run.set_defaults(func=cmd_run)
+
+    show = sub.add_parser("show", help="print a stored run")
+    show.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    show.add_argument("--db", default=None)
+    show.add_argument("--ceilings", action="store_true", help="also list every ceiling cell")
+    show.add_argument("--json", action="store_true")
+    show.set_defaults(func=cmd_show)
+    return parser
+
+
+def default_db(args) -> str:
+    return args.db or os.environ.get("GPGPU_DB") or str(results.DEFAULT_DB)
+
+
+def cmd_devices(args, argv) -> int:
+    found = runner.discover()
+    if args.json:
+        print(json.dumps(found, indent=2, default=str))
+    else:
+        print(tables.devices_table(found))
+    return 0
+
+
+def cmd_run(args, argv) -> int:
+    path = args.matrix or matrix_mod.preset("quick")
+    matrix = matrix_mod.load(path)
+    selection = matrix_mod.Selection(workloads=args.workload, variants=args.variant,
+                                     backends=args.backend, devices=args.device,
+                                     overrides=dict(parse_set_option(s) for s in args.set))
+    measure = dict(matrix.measure)
+    if args.budget is not None:
+        measure["budget_s"] = args.budget
+    timeout = args.timeout if args.timeout is not None else measure.pop("timeout_s", 120.0)
+    measure.pop("timeout_s", None)
+    db = default_db(args)
+    resume = _resume_id(args.resume, db) if args.resume else None
+    options = runner.RunOptions(database=db, seed=args.seed, measure=measure, timeout_s=timeout,
+                                kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings)
+    bar = ProgressBar(sys.stderr, enabled=not args.json)
+    try:
+        run_id = runner.run(matrix, selection, options, argv, bar.update)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"gpgpu: interrupted; measured cells are kept in {db} (continue with --resume)", file=sys.stderr)
+        return 130
+    bar.close()
+    return _print_run(results.load(results.RunRef(results.Path(db), run_id)), args.json, False)
+
+
+def _resume_id(text: str, db: str) -> int:
+    run = results.load(results.parse_run_ref(text, db))
+    return int(run["id"])
+
+
+def cmd_show(args, argv) -> int:
+    run = results.load(results.parse_run_ref(args.run, default_db(args)))
+    return _print_run(run, args.json, args.ceilings)
+
+
+def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> int:
+    if as_json:
+        from gpgpu.ceilings import with_fractions
+
+        print(json.dumps({**run, "cells": with_fractions(run)}, indent=1, default=str))
+        return 0
+    print(tables.ceilings_table(run))
+    print()
+    print(tables.cells_table(run, include_ceilings))
+    print()
+    print(tables.summary_line(run))
+    return 0
+
+
+class ProgressBar:
+    """One line redrawn in place on a terminal; one line per cell elsewhere (CI logs)."""
+
+    def __init__(self, stream, enabled: bool = True):
+        self.stream, self.enabled = stream, enabled
+        self.tty = enabled and stream.isatty()
+
+    def update(self, progress: runner.Progress) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * progress.done / max(progress.total, 1))
+        status = progress.record.get("status", "?")
+        text = f"[{'#' * filled}{'.' * (width - filled)}] {progress.done}/{progress.total} {status:9s} {progress.cell.key()}"
+        if self.tty:
+            self.stream.write("\r" + text[:150].ljust(150))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()

@@ -1,0 +1,171 @@
+"""Matrix files (benchmarks/*.toml) and their expansion into cells.
+
+A matrix file has an optional [measure] table (budget_s, min_samples, noise_target, warmup,
+timeout_s, end_to_end_budget_s) and, per workload, a list of sweeps:
+
+    [[reduce]]
+    variants = ["tree-local", "coarsened"]   # default: every variant
+    backends = ["opencl"]                     # default: every backend
+    n = ["2^12", "2^16"]                      # any axis of the workload; unnamed axes keep defaults
+    access = ["strided", "contiguous"]
+
+The matrix is the union of its sweeps; an axis applies to the variants that use it.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gpgpu import workloads
+from gpgpu.backends import BACKENDS
+from gpgpu.errors import BadInput, GpgpuError
+from gpgpu.workloads.spec import Cell
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "benchmarks"
+SWEEP_KEYS = ("variants", "backends")
+MEASURE_KEYS = ("budget_s", "min_samples", "max_samples", "noise_target", "warmup", "timeout_s",
+                "end_to_end_budget_s")
+
+
+@dataclass
+class Matrix:
+    source: str
+    measure: dict[str, Any] = field(default_factory=dict)
+    sweeps: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "measure": self.measure, "sweeps": self.sweeps}
+
+
+def preset(name: str) -> Path:
+    path = PRESET_DIR / f"{name}.toml"
+    if not path.exists():
+        names = sorted(p.stem for p in PRESET_DIR.glob("*.toml"))
+        raise BadInput("preset", name, names)
+    return path
+
+
+def load(path: str | Path) -> Matrix:
+    path = Path(path)
+    if not path.exists():
+        raise GpgpuError(f"matrix file {path} does not exist; presets: "
+                         + ", ".join(sorted(str(p) for p in PRESET_DIR.glob("*.toml"))))
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise GpgpuError(f"matrix file {path} is not valid TOML: {exc}") from None
+    matrix = Matrix(source=str(path))
+    for key, value in data.items():
+        if key == "measure":
+            _check_keys(path, "[measure]", value, MEASURE_KEYS)
+            matrix.measure = dict(value)
+        elif key in workloads.WORKLOADS:
+            sweeps = value if isinstance(value, list) else [value]
+            for i, sweep in enumerate(sweeps, 1):
+                where = f"[[{key}]] #{i}"
+                _check_keys(path, where, sweep, SWEEP_KEYS + tuple(workloads.get(key).axes))
+            matrix.sweeps[key] = [dict(s) for s in sweeps]
+        else:
+            raise GpgpuError(f"matrix file {path}: unknown table [{key}]; valid: measure, "
+                             + ", ".join(workloads.WORKLOADS))
+    return matrix
+
+
+def _check_keys(path: Path, where: str, table: Any, valid: tuple[str, ...]) -> None:
+    if not isinstance(table, dict):
+        raise GpgpuError(f"matrix file {path}: {where} must be a table")
+    for key in table:
+        if key not in valid:
+            raise GpgpuError(f"matrix file {path}: {where} has unknown key {key!r}; valid: {', '.join(valid)}")
+
+
+@dataclass
+class Selection:
+    """The CLI's filters and axis overrides."""
+
+    workloads: list[str] = field(default_factory=list)
+    variants: list[str] = field(default_factory=list)
+    backends: list[str] = field(default_factory=list)
+    devices: list[str] = field(default_factory=list)
+    overrides: dict[str, list[str]] = field(default_factory=dict)
+
+    def validate(self, matrix: Matrix, device_slugs: list[str]) -> None:
+        for name in self.workloads:
+            workloads.get(name)  # raises naming the valid ones
+        chosen = self.workloads or list(matrix.sweeps) or list(workloads.WORKLOADS)
+        specs = [workloads.get(w) for w in chosen]
+        all_variants = sorted({v for s in specs for v in s.variants})
+        for v in self.variants:
+            if v not in all_variants:
+                raise BadInput("variant", v, all_variants)
+        for b in self.backends:
+            if b not in BACKENDS:
+                raise BadInput("backend", b, list(BACKENDS))
+        for d in self.devices:
+            if not any(_device_matches(d, slug) for slug in device_slugs):
+                raise BadInput("device", d, device_slugs)
+        all_axes = sorted({a for s in specs for a in s.axes})
+        for axis_name, values in self.overrides.items():
+            owners = [s for s in specs if axis_name in s.axes]
+            if not owners:
+                raise BadInput("axis", axis_name, all_axes)
+            for spec in owners:
+                spec.axes[axis_name].parse_many(values)
+
+
+def _device_matches(pattern: str, slug: str) -> bool:
+    return slug == pattern or slug.startswith(pattern + ":")
+
+
+def expand(matrix: Matrix, device_slugs: list[str], selection: Selection) -> list[Cell]:
+    """Cells of the matrix for the given devices, in matrix order, without duplicates."""
+    cells: dict[str, Cell] = {}
+    for name, sweeps in matrix.sweeps.items():
+        if selection.workloads and name not in selection.workloads:
+            continue
+        spec = workloads.get(name)
+        for sweep in sweeps:
+            for cell in _expand_sweep(spec, sweep, device_slugs, selection):
+                cells.setdefault(cell.key(), cell)
+    return list(cells.values())
+
+
+def _expand_sweep(spec, sweep: dict, device_slugs: list[str], selection: Selection) -> list[Cell]:
+    variants = [spec.variant(v).name for v in sweep.get("variants", list(spec.variants))]
+    backends = sweep.get("backends", list(BACKENDS))
+    for b in backends:
+        if b not in BACKENDS:
+            raise BadInput("backend in matrix", b, list(BACKENDS))
+    out = []
+    for variant in variants:
+        if selection.variants and variant not in selection.variants:
+            continue
+        states = _states(spec, variant, sweep, selection.overrides)
+        for slug in device_slugs:
+            backend = slug.split(":", 1)[0]
+            if backend not in backends or (selection.backends and backend not in selection.backends):
+                continue
+            if selection.devices and not any(_device_matches(d, slug) for d in selection.devices):
+                continue
+            if variant not in spec.backend_variants(backend):
+                continue
+            out.extend(Cell(spec.name, variant, slug, tuple(state.items())) for state in states)
+    return out
+
+
+def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) -> list[dict]:
+    import itertools
+
+    names = spec.variant_axes(variant)
+    values = []
+    for axis_name in names:
+        axis = spec.axes[axis_name]
+        raw = overrides.get(axis_name, sweep.get(axis_name))
+        if raw is None:
+            values.append(axis.default)
+        else:
+            values.append(axis.parse_many(raw if isinstance(raw, list) else [raw]))
+    return [dict(zip(names, combo)) for combo in itertools.product(*values)]

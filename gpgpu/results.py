@@ -1,0 +1,177 @@
+"""Results in SQLite: one file, schema versioned, one row per cell committed as it is measured,
+raw samples kept, runs with their provenance."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from gpgpu.errors import GpgpuError
+from gpgpu.workloads.spec import Cell, Traffic
+
+SCHEMA_VERSION = 1
+DEFAULT_DB = Path("reports") / "results.sqlite"
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (
+    id INTEGER PRIMARY KEY, started TEXT NOT NULL, finished TEXT, status TEXT NOT NULL,
+    command TEXT NOT NULL, seed INTEGER NOT NULL, matrix TEXT NOT NULL, provenance TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS devices (
+    run_id INTEGER NOT NULL REFERENCES runs(id), slug TEXT NOT NULL, backend TEXT NOT NULL,
+    hardware TEXT NOT NULL, fingerprint TEXT NOT NULL, info TEXT NOT NULL,
+    PRIMARY KEY (run_id, slug));
+CREATE TABLE IF NOT EXISTS cells (
+    id INTEGER PRIMARY KEY, run_id INTEGER NOT NULL REFERENCES runs(id), key TEXT NOT NULL,
+    workload TEXT NOT NULL, variant TEXT NOT NULL, backend TEXT NOT NULL, device TEXT NOT NULL,
+    params TEXT NOT NULL, status TEXT NOT NULL, reason TEXT NOT NULL DEFAULT '',
+    timer TEXT, median_s REAL, min_s REAL, iqr_s REAL, rel_noise REAL, n_samples INTEGER,
+    samples TEXT, traffic_kind TEXT, bytes_read INTEGER, bytes_written INTEGER, flops INTEGER,
+    gbps REAL, own_gbps REAL, gflops REAL, e2e_median_s REAL, detail TEXT NOT NULL,
+    measured_at TEXT NOT NULL, UNIQUE (run_id, key));
+"""
+
+CELL_COLUMNS = ("id", "run_id", "key", "workload", "variant", "backend", "device", "params",
+                "status", "reason", "timer", "median_s", "min_s", "iqr_s", "rel_noise", "n_samples",
+                "samples", "traffic_kind", "bytes_read", "bytes_written", "flops", "gbps",
+                "own_gbps", "gflops", "e2e_median_s", "detail", "measured_at")
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+class Results:
+    """A results database. Every write commits, so an interrupted run keeps what it measured."""
+
+    def __init__(self, path: str | Path = DEFAULT_DB):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path)
+        self.db.row_factory = sqlite3.Row
+        self._migrate()
+
+    def _migrate(self) -> None:
+        self.db.executescript(SCHEMA)
+        row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if row is None:
+            self.db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+            self.db.commit()
+        elif int(row[0]) != SCHEMA_VERSION:
+            raise GpgpuError(f"{self.path} has results schema {row[0]}; this gpgpu reads {SCHEMA_VERSION}")
+
+    def close(self) -> None:
+        self.db.close()
+
+    # ---- writing ---------------------------------------------------------------------------
+    def start_run(self, command: str, seed: int, matrix: dict, provenance: dict) -> int:
+        cur = self.db.execute(
+            "INSERT INTO runs (started, status, command, seed, matrix, provenance) VALUES (?,?,?,?,?,?)",
+            (now(), "running", command, seed, json.dumps(matrix), json.dumps(provenance)))
+        self.db.commit()
+        return int(cur.lastrowid)
+
+    def finish_run(self, run_id: int, status: str) -> None:
+        self.db.execute("UPDATE runs SET finished=?, status=? WHERE id=?", (now(), status, run_id))
+        self.db.commit()
+
+    def add_device(self, run_id: int, info: dict) -> None:
+        self.db.execute(
+            "INSERT OR REPLACE INTO devices VALUES (?,?,?,?,?,?)",
+            (run_id, info["slug"], info["backend"], info["hardware"], info["fingerprint"], json.dumps(info)))
+        self.db.commit()
+
+    def add_cell(self, run_id: int, cell: Cell, record: dict, traffic: Traffic | None) -> None:
+        stats = record.get("stats") or {}
+        median = stats.get("median")
+        own = record.get("own_traffic")
+        e2e = (record.get("end_to_end") or {}).get("stats", {}).get("median")
+        detail = {k: v for k, v in record.items() if k not in ("samples", "stats", "status", "reason", "timer")}
+        detail["stats"] = stats
+        row = {
+            "run_id": run_id, "key": cell.key(), "workload": cell.workload, "variant": cell.variant,
+            "backend": cell.backend, "device": cell.device, "params": json.dumps(cell.p),
+            "status": record["status"], "reason": record.get("reason", ""), "timer": record.get("timer"),
+            "median_s": median, "min_s": stats.get("min"), "iqr_s": stats.get("iqr"),
+            "rel_noise": stats.get("rel_noise"), "n_samples": stats.get("n"),
+            "samples": json.dumps(record["samples"]) if "samples" in record else None,
+            "traffic_kind": traffic.kind if traffic else None,
+            "bytes_read": traffic.bytes_read if traffic else None,
+            "bytes_written": traffic.bytes_written if traffic else None,
+            "flops": traffic.flops if traffic else None,
+            "gbps": traffic.bytes / median / 1e9 if traffic and median else None,
+            "own_gbps": (own["bytes_read"] + own["bytes_written"]) / median / 1e9 if own and median else None,
+            "gflops": traffic.flops / median / 1e9 if traffic and median and traffic.flops else None,
+            "e2e_median_s": e2e, "detail": json.dumps(detail, default=str), "measured_at": now(),
+        }
+        names = ", ".join(row)
+        marks = ", ".join("?" for _ in row)
+        self.db.execute(f"INSERT OR REPLACE INTO cells ({names}) VALUES ({marks})", tuple(row.values()))
+        self.db.commit()
+
+    # ---- reading ---------------------------------------------------------------------------
+    def run_ids(self) -> list[int]:
+        return [r[0] for r in self.db.execute("SELECT id FROM runs ORDER BY id")]
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        row = self.db.execute("SELECT * FROM runs WHERE id=?", (run_id,)).fetchone()
+        if row is None:
+            raise GpgpuError(f"no run {run_id} in {self.path}; runs: {', '.join(map(str, self.run_ids())) or '(none)'}")
+        run = dict(row)
+        run["matrix"] = json.loads(run["matrix"])
+        run["provenance"] = json.loads(run["provenance"])
+        run["devices"] = {r["slug"]: json.loads(r["info"]) for r in
+                          self.db.execute("SELECT * FROM devices WHERE run_id=? ORDER BY slug", (run_id,))}
+        run["cells"] = [cell_row(r) for r in
+                        self.db.execute("SELECT * FROM cells WHERE run_id=? ORDER BY id", (run_id,))]
+        run["database"] = str(self.path)
+        return run
+
+    def done_keys(self, run_id: int) -> set[str]:
+        return {r[0] for r in self.db.execute("SELECT key FROM cells WHERE run_id=?", (run_id,))}
+
+
+def cell_row(row: sqlite3.Row) -> dict[str, Any]:
+    cell = dict(row)
+    cell["params"] = json.loads(cell["params"])
+    cell["samples"] = json.loads(cell["samples"]) if cell["samples"] else []
+    cell["detail"] = json.loads(cell["detail"])
+    return cell
+
+
+@dataclass(frozen=True)
+class RunRef:
+    database: Path
+    run_id: int | None  # None: the latest
+
+
+def parse_run_ref(text: str, default_db: str | Path = DEFAULT_DB) -> RunRef:
+    """RUN = latest | <id> | file.sqlite | file.sqlite#<id>."""
+    text = text.strip()
+    if text == "latest":
+        return RunRef(Path(default_db), None)
+    if text.isdigit():
+        return RunRef(Path(default_db), int(text))
+    path, _, ident = text.partition("#")
+    if not path.endswith((".sqlite", ".db", ".sqlite3")):
+        raise GpgpuError(f"RUN must be latest, a run id, or file.sqlite[#id]; got {text!r}")
+    if ident and not ident.isdigit():
+        raise GpgpuError(f"run id after '#' must be a number; got {ident!r}")
+    return RunRef(Path(path), int(ident) if ident else None)
+
+
+def load(ref: RunRef) -> dict[str, Any]:
+    if not ref.database.exists():
+        raise GpgpuError(f"no results database at {ref.database} (run `gpgpu run` first)")
+    results = Results(ref.database)
+    try:
+        ids = results.run_ids()
+        if not ids:
+            raise GpgpuError(f"{ref.database} holds no runs")
+        return results.run(ref.run_id if ref.run_id is not None else ids[-1])
+    finally:
+        results.close()

@@ -1,0 +1,99 @@
+"""The process that measures the cells of one device. Started with `spawn` (never fork after a
+GL/CUDA context exists); the parent owns the results database, timeouts and restarts."""
+
+from __future__ import annotations
+
+import signal
+import traceback
+import zlib
+from typing import Any
+
+import numpy as np
+
+from gpgpu import backends, kernelsrc, workloads
+from gpgpu.measure import MeasureConfig, measure
+from gpgpu.workloads.spec import Cell
+
+
+def discover_main(conn) -> None:
+    """Child process: every backend's availability and device descriptions, then exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    found: dict[str, Any] = {}
+    for name in backends.BACKENDS:
+        reason = backends.availability(name)
+        entry: dict[str, Any] = {"reason": reason, "devices": []}
+        if reason is None:
+            try:
+                for device in backends.module(name).open_devices():
+                    entry["devices"].append(device.info.as_dict())
+                    device.close()
+            except Exception as exc:  # a driver that lists but cannot open is "unavailable"
+                entry["reason"] = f"devices could not be opened: {type(exc).__name__}: {exc}"
+        found[name] = entry
+    conn.send(found)
+    conn.close()
+
+
+def open_device(slug: str):
+    backend = slug.split(":", 1)[0]
+    for device in backends.module(backend).open_devices():
+        if device.info.slug == slug:
+            return device
+        device.close()
+    raise RuntimeError(f"device {slug} is not present in this process")
+
+
+def worker_main(slug: str, options: dict[str, Any], conn) -> None:
+    """Child process: open one device, then measure each cell the parent sends until None."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    kernelsrc.set_root(options.get("kernel_dir"))
+    try:
+        device = open_device(slug)
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+        return
+    conn.send(("ready", device.info.as_dict()))
+    config = MeasureConfig.from_dict(options.get("measure", {}))
+    cache = InputCache(options["seed"])
+    while True:
+        message = conn.recv()
+        if message is None:
+            break
+        cell = Cell(message["workload"], message["variant"], message["device"],
+                    tuple(tuple(kv) for kv in message["params"]))
+        conn.send(("result", measure_one(cell, device, cache, config)))
+    device.close()
+
+
+def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig) -> dict[str, Any]:
+    from gpgpu.errors import Skip
+
+    workload = workloads.get(cell.workload)
+    try:
+        inputs, reference, seed = cache.get(workload, cell)
+    except Skip as skip:
+        return {"status": "skipped", "reason": skip.reason, "timer": device.info.timer}
+    record = measure(cell, workload, device, inputs, reference, config)
+    record["seed"] = seed
+    return record
+
+
+class InputCache:
+    """Inputs and their float64 reference depend only on the input axes, so consecutive cells
+    (other variants, launch shapes, backends) reuse them. Seeded per input state."""
+
+    def __init__(self, seed: int):
+        self.seed = seed
+        self._key: tuple | None = None
+        self._value: tuple | None = None
+
+    def get(self, workload, cell: Cell) -> tuple[dict, dict, list[int]]:
+        state = tuple((k, cell.p[k]) for k in workload.input_axes)
+        key = (workload.name, state)
+        if key != self._key:
+            seed = [self.seed, zlib.crc32(repr(key).encode())]
+            self._value = None  # free the previous inputs before drawing new ones
+            inputs = workload.make_inputs(cell.p, np.random.default_rng(seed))
+            self._value = (inputs, workload.reference(cell.p, inputs), seed)
+            self._key = key
+        return self._value

@@ -1,0 +1,57 @@
+"""Ceilings in NVIDIA Warp (kernels/ceiling/ceiling_warp.py), the geometry of ceiling.cl.
+
+On warp:cpu every shape of SHAPES["cpu"] runs, since items_per_thread and access change the
+order one thread walks the data; local_size only sets the global size there (Warp runs a CPU
+kernel on one thread), so it is recorded but has no meaning of its own. Warp and the kernels
+are imported inside setup, so this module loads without Warp installed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.workloads.ceiling import (FMA_C, FMA_CHAINS, FMA_ITERATIONS, FMA_M, fma_groups,
+                                     stream_groups)
+from gpgpu.workloads.reduce.geometry import require_local_size
+from gpgpu.workloads.spec import Cell, Launch
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    """Allocate, upload and poison; record the launch (nothing here is timed)."""
+    import warp as wp
+    from kernels.ceiling import ceiling_warp as kernels
+
+    p, info = cell.p, device.info
+    ls = p["local_size"]
+    if info.kind != "cpu":
+        require_local_size(ls, info.max_work_group_size, "Warp's CUDA block limit")
+    x = device.input_buffer(inputs["x"], "copy")
+    if cell.variant == "fma":
+        groups, count = fma_groups(cell), p["n"]
+    else:
+        groups = stream_groups(cell)
+        count = p["n"] if cell.variant == "copy" else groups * ls
+    global_size = groups * ls
+    out = device.empty(count, np.float32)
+    device.fill(out, np.nan, count)  # poisoned: an element the kernel skips fails the check
+
+    if cell.variant == "fma":
+        kernel = kernels.fma_kernel(FMA_ITERATIONS, FMA_CHAINS, FMA_M, FMA_C)
+        args = [x.arg, out, p["n"]]
+    else:
+        x4, contiguous = device.view(x.arg, wp.vec4), int(p["access"] == "contiguous")
+        target = device.view(out, wp.vec4) if cell.variant == "copy" else out
+        kernel = kernels.ceiling_copy if cell.variant == "copy" else kernels.ceiling_read
+        args = [x4, target, p["n"] // 4, global_size, p["items_per_thread"], contiguous]
+    command = device.launch(kernel, global_size, args, block_dim=ls)
+    block_dim = device.effective_block_dim(ls)
+    return Launch(
+        run=command.launch,
+        outputs=lambda: {"result": device.download(out, (count,), np.float32)},
+        occupancy=occupancy.describe(info, ls, None, 0, block_dim=block_dim),
+        launch_shape={"global_size": global_size, "local_size": ls, "block_dim": block_dim},
+    )
+
+
+IMPLEMENTATIONS = {"read": setup, "copy": setup, "fma": setup}

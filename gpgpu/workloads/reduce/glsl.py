@@ -1,0 +1,101 @@
+"""reduce in GLSL compute (kernels/reduce/reduce.comp): the variants of reduce.cl, one shader entry
+per variant selected by a KERNEL_* define, on the launch geometry every language shares."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.errors import Skip
+from gpgpu.workloads.reduce import IDENTITY
+from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNEL_FILE = "reduce/reduce.comp"
+PASS1 = {"atomic": "KERNEL_ATOMIC", "tree-local": "KERNEL_TREE", "coarsened": "KERNEL_COARSE",
+         "vec4": "KERNEL_VEC4", "subgroup": "KERNEL_SUBGROUP", "private": "KERNEL_PRIVATE"}
+VEC4_LOADS = ("vec4", "private")  # n arrives as a count of vec4s
+NO_SHARED = ("atomic", "private")
+NATIVE_ADD = "atomicAdd(float) (GL_NV_shader_atomic_float)"
+CAS_LOOP = "atomicCompSwap loop on the float's bits"
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
+    p, info = cell.p, device.info
+    reason = info.host_memory.get(p["host_memory"])
+    if reason:
+        raise Skip(f"host_memory={p['host_memory']}: {reason}")
+    use_subgroups = cell.variant == "subgroup"
+    if use_subgroups and not info.features.get("subgroups"):
+        raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")
+    pl = plan(cell)
+    require_local_size(pl.local_size, info.max_work_group_size, "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
+    require_local_size(pl.local_size, info.max_work_item_sizes[0], "GL_MAX_COMPUTE_WORK_GROUP_SIZE.x")
+    atomic = _atomic_kind(cell, pl, info)
+    base = defines(cell, pl, use_subgroups)
+    shared = 0 if cell.variant in NO_SHARED else 4 * pl.local_size  # scratch[LOCAL_SIZE]
+    pass1 = device.build(KERNEL_FILE, {**base, PASS1[cell.variant]: 1,
+                                       "FLOAT_ATOMIC_ADD": int(atomic == NATIVE_ADD)}, shared)
+    finish = (device.build(KERNEL_FILE, {**base, "KERNEL_PARTIALS": 1, "FLOAT_ATOMIC_ADD": 0},
+                           4 * pl.local_size) if pl.partials else None)
+    grid = device.grid(pl.groups)  # a launch the device cannot take is a skip, here
+
+    x = device.input_buffer(inputs["x"], p["host_memory"])
+    y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
+    out = device.empty(1, np.float32)
+    partials = device.empty(max(pl.partials, 1), np.float32)
+    device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
+    device.fill(partials, np.nan, max(pl.partials, 1))
+
+    elements = p["n"] // 4 if cell.variant in VEC4_LOADS else p["n"]
+    target = partials if pl.partials else out
+
+    def run() -> None:
+        pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target}, n=elements)
+        if finish is not None:
+            device.barrier()  # pass 2 reads what pass 1 wrote
+            finish.dispatch(1, {0: partials, 2: out}, n=pl.partials)
+
+    identity = IDENTITY[p["op"]]
+    reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
+
+    def end_to_end() -> None:
+        x.upload()
+        if y is not x:
+            y.upload()
+        if reset:
+            reset()
+        run()
+        device.download(out, (1,), np.float32)
+
+    report = device.kernel_report(pass1)
+    return Launch(
+        run=run,
+        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
+        reset=reset,
+        end_to_end=end_to_end,
+        own_traffic=pl.own_traffic,
+        occupancy=occupancy.describe(info, pl.local_size, None, shared,
+                                     **{k: v for k, v in report.items() if k != "shared_bytes"}),
+        launch_shape={**_shape(pl), "dispatch": list(grid), "atomic": atomic},
+    )
+
+
+def _atomic_kind(cell: Cell, pl: Plan, info) -> str | None:
+    """How this launch combines into one word: None (no atomics), a native float add for sums
+    where the driver has GL_NV_shader_atomic_float, else the compare-and-swap loop."""
+    if pl.partials:
+        return None
+    if cell.p["op"] in ("sum", "dot") and info.features.get("float_atomics"):
+        return NATIVE_ADD
+    return CAS_LOOP
+
+
+def _shape(pl: Plan) -> dict:
+    return {"global_size": pl.global_size, "local_size": pl.local_size, "groups": pl.groups,
+            "partials": pl.partials, "serial_chain": pl.serial_chain}
+
+
+IMPLEMENTATIONS = {name: setup for name in PASS1}
+UNSUPPORTED: dict[str, str] = {}

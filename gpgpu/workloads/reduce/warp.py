@@ -1,0 +1,202 @@
+"""reduce in NVIDIA Warp (kernels/reduce/reduce_warp.py), the same geometry as reduce.cl.
+
+Warp runs a CPU kernel on one thread, so launch axes mean nothing on warp:cpu: only the axis
+default local_size=256 runs there (its geometry still decides how many partials pass 1 writes),
+every other local_size is skipped with that reason. Warp and its kernels are imported inside
+setup, so listing this module's variants works without Warp installed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.errors import Skip
+from gpgpu.workloads.reduce import IDENTITY
+from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size
+from gpgpu.workloads.spec import Cell, Launch, Traffic
+
+CPU_LOCAL_SIZE = 256  # the local_size axis default: the one launch shape warp:cpu runs
+WARP_SIZE = 32
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    """Pass 1 of the variant (plus pass 2 for two-pass plans), enqueue-only `run`."""
+    from kernels.reduce import reduce_warp as kernels
+
+    p, info = cell.p, device.info
+    _check_device(cell, info)
+    pl = plan(cell)
+    if cell.variant == "tree-local" and p["op"] in ("min", "max") and p["n"] < pl.local_size:
+        raise Skip(f"tree-local min/max needs n >= local_size (n={p['n']}, local_size={pl.local_size})")
+    x, y = _inputs(device, inputs, p["host_memory"])
+    out = device.empty(1, np.float32)
+    partials = device.empty(max(pl.partials, 1), np.float32)
+    device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
+    device.fill(partials, np.nan, max(pl.partials, 1))
+
+    commands = [_pass1(cell, device, kernels, pl, x, y, out, partials)]
+    if pl.partials:
+        commands.append(device.launch(kernels.partials_kernel(p["op"]), [1],
+                                      [partials, out, pl.partials, pl.local_size],
+                                      block_dim=pl.local_size, tiled=True))
+
+    def run() -> None:
+        for command in commands:
+            command.launch()
+
+    reset = (lambda: device.fill(out, IDENTITY[p["op"]], 1)) if pl.partials == 0 else None
+    block_dim = device.effective_block_dim(pl.local_size)
+    return Launch(
+        run=run,
+        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
+        reset=reset,
+        end_to_end=_end_to_end(device, x, y, out, reset, run),
+        own_traffic=pl.own_traffic,
+        occupancy=occupancy.describe(info, pl.local_size, None, _shared_bytes(cell, pl, block_dim),
+                                     block_dim=block_dim, shared_bytes_source="estimate"),
+        launch_shape={"global_size": pl.global_size, "local_size": pl.local_size,
+                      "block_dim": block_dim, "groups": pl.groups, "partials": pl.partials,
+                      "serial_chain": _serial_chain(cell, pl, block_dim)},
+    )
+
+
+def setup_library(cell: Cell, device, inputs: dict) -> Launch:
+    """wp.utils.array_sum / array_inner (CUB on CUDA, a serial loop on the CPU)."""
+    p, info = cell.p, device.info
+    if p["op"] in ("min", "max"):
+        raise Skip("Warp's utils have no min/max reduction")
+    _check_host_memory(p["host_memory"], info)
+    import warp as wp
+
+    x, y = _inputs(device, inputs, p["host_memory"])
+    out = device.empty(1, np.float32)
+    device.fill(out, np.nan, 1)
+    if p["op"] == "dot":
+        run = lambda: wp.utils.array_inner(x.arg, y.arg, out=out)  # noqa: E731
+    else:
+        run = lambda: wp.utils.array_sum(x.arg, out=out)  # noqa: E731
+    vectors = 2 if p["op"] == "dot" else 1
+    return Launch(
+        run=run,
+        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
+        end_to_end=_end_to_end(device, x, y, out, None, run),
+        own_traffic=Traffic(4 * p["n"] * vectors, 4),
+        # The library's order is its own (serial on the CPU): bound it by a full-length chain.
+        launch_shape={"serial_chain": p["n"]},
+    )
+
+
+def _check_device(cell: Cell, info) -> None:
+    p = cell.p
+    _check_host_memory(p["host_memory"], info)
+    ls = p.get("local_size", CPU_LOCAL_SIZE)
+    if info.kind == "cpu":
+        if ls != CPU_LOCAL_SIZE:
+            raise Skip("warp:cpu runs a kernel on one thread: local_size has no meaning there")
+    else:
+        require_local_size(ls, info.max_work_group_size, "Warp's CUDA block limit")
+
+
+def _check_host_memory(strategy: str, info) -> None:
+    reason = info.host_memory.get(strategy)
+    if reason:
+        raise Skip(f"host_memory={strategy}: {reason}")
+
+
+def _inputs(device, inputs: dict, strategy: str):
+    x = device.input_buffer(inputs["x"], strategy)
+    y = device.input_buffer(inputs["y"], strategy) if "y" in inputs else x
+    return x, y
+
+
+def _pass1(cell: Cell, device, kernels, pl: Plan, x, y, out, partials) -> Any:
+    """Record the first launch of the variant; the kernels' argument lists follow reduce.cl."""
+    p, variant, ls = cell.p, cell.variant, pl.local_size
+    n, op = p["n"], p["op"]
+    contiguous = int(p.get("access") == "contiguous")
+    target = partials if pl.partials else out
+    if variant == "atomic":
+        return device.launch(kernels.atomic_kernel(op), pl.global_size, [x.arg, y.arg, out, n],
+                             block_dim=ls)
+    if variant == "tree-local":
+        return device.launch(kernels.tree_kernel(op, ls), [pl.groups], [x.arg, y.arg, partials, n],
+                             block_dim=ls, tiled=True)
+    if variant == "coarsened":
+        args = [x.arg, y.arg, target, n, ls, pl.global_size, pl.items_per_thread, contiguous,
+                int(pl.partials == 0)]
+        return device.launch(kernels.coarse_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
+    if variant == "vec4":
+        x4, y4 = _vec4_views(device, x, y)
+        args = [x4, y4, partials, n // 4, ls, pl.global_size, pl.items_per_thread, contiguous]
+        return device.launch(kernels.vec4_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
+    if variant == "subgroup":
+        args = [x.arg, y.arg, partials, n, ls, pl.global_size, pl.items_per_thread]
+        return device.launch(kernels.subgroup_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
+    if variant == "private":  # plain SIMT: no group combine, one partial per work-item
+        x4, y4 = _vec4_views(device, x, y)
+        args = [x4, y4, partials, n // 4, pl.global_size, pl.items_per_thread, contiguous]
+        return device.launch(kernels.private_kernel(op), pl.global_size, args, block_dim=ls)
+    raise Skip(f"reduce/{variant} is not written for warp")
+
+
+def _vec4_views(device, x, y) -> tuple[Any, Any]:
+    """The float32 inputs reinterpreted as wp.vec4 (n / 4 of them), without a copy."""
+    import warp as wp
+
+    x4 = device.view(x.arg, wp.vec4)
+    return x4, (device.view(y.arg, wp.vec4) if y is not x else x4)
+
+
+def _end_to_end(device, x, y, out, reset: Callable[[], None] | None,
+                run: Callable[[], Any]) -> Callable[[], None]:
+    def end_to_end() -> None:
+        x.upload()
+        if y is not x:
+            y.upload()
+        if reset:
+            reset()
+        run()
+        device.download(out, (1,), np.float32)
+
+    return end_to_end
+
+
+def _group_chain(local_size: int, block_dim: int) -> int:
+    """Dependent combines of one group's reduction: on CUDA a shuffle tree per warp, then
+    thread 0 folds the warps' values; with block_dim 1 (CPU) one thread folds every
+    work-item's value (or, for the tree, every tile element) in turn."""
+    if block_dim == 1:
+        return local_size
+    width = min(block_dim, WARP_SIZE)
+    return math.ceil(math.log2(width)) + math.ceil(block_dim / WARP_SIZE) - 1
+
+
+def _serial_chain(cell: Cell, pl: Plan, block_dim: int) -> int:
+    """The plan's chain plus what Warp's group reductions add (the sum tolerance uses it)."""
+    if cell.variant == "atomic":
+        return pl.serial_chain
+    # group reductions: pass 1 (not for private: one partial per work-item) and pass 2
+    passes = int(cell.variant != "private") + int(pl.partials > 0)
+    chain = pl.serial_chain + passes * _group_chain(pl.local_size, block_dim)
+    if block_dim == 1 and pl.partials:
+        chain += pl.partials  # pass 2 on one thread folds every partial into one value
+    return chain
+
+
+def _shared_bytes(cell: Cell, pl: Plan, block_dim: int) -> int:
+    """Estimate (Warp reports no per-kernel resources): one float per warp for the block
+    reduction, its counter and the extracted result; tree-local adds its staged tiles."""
+    reduction = 4 * math.ceil(block_dim / WARP_SIZE) + 8 if block_dim > WARP_SIZE else 4
+    if cell.variant == "tree-local":
+        tiles = 4 if cell.p["op"] == "dot" else 2
+        return reduction + tiles * 4 * pl.local_size
+    return 0 if cell.variant in ("atomic", "private") else reduction
+
+
+IMPLEMENTATIONS = {"atomic": setup, "tree-local": setup, "coarsened": setup, "vec4": setup,
+                   "subgroup": setup, "private": setup, "library": setup_library}
+UNSUPPORTED: dict[str, str] = {}

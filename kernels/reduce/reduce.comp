@@ -1,0 +1,244 @@
+#version 430
+// Reductions (sum / min / max / dot) of float32 vectors: the GLSL twin of reduce.cl.
+// Injected after #version: OP (0 sum, 1 min, 2 max, 3 dot), LOCAL_SIZE, ITEMS_PER_THREAD,
+// ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FINISH_ATOMIC (0 / 1),
+// USE_SUBGROUPS (0 / 1), FLOAT_ATOMIC_ADD (1: atomicAdd(float) of GL_NV_shader_atomic_float,
+// 0: a compare-and-swap loop), and exactly one entry: KERNEL_ATOMIC, KERNEL_TREE, KERNEL_COARSE,
+// KERNEL_VEC4, KERNEL_SUBGROUP, KERNEL_PRIVATE or KERNEL_PARTIALS (pass 2 of the two-pass
+// variants). Uniforms: n (elements, or vec4s for KERNEL_VEC4 and KERNEL_PRIVATE) and group_count (the real number of
+// work-groups: the host folds them into a 2-D dispatch, see flat_group()).
+// Bindings: 0 x (or the partials for KERNEL_PARTIALS), 1 y (dot only), 2 the output.
+
+#if defined(KERNEL_SUBGROUP)
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#endif
+#if FLOAT_ATOMIC_ADD
+#extension GL_NV_shader_atomic_float : require
+#endif
+#if FLOAT_ATOMIC_ADD && (OP == 1 || OP == 2)
+#error "FLOAT_ATOMIC_ADD is an add: min and max take the compare-and-swap loop"
+#endif
+
+layout(local_size_x = LOCAL_SIZE) in;
+
+uniform uint n;
+uniform uint group_count;
+
+#define INF uintBitsToFloat(0x7F800000u)
+#if OP == 1
+#define IDENTITY INF
+#define COMBINE(a, b) min((a), (b))
+#elif OP == 2
+#define IDENTITY (-INF)
+#define COMBINE(a, b) max((a), (b))
+#else
+#define IDENTITY 0.0
+#define COMBINE(a, b) ((a) + (b))
+#endif
+
+#if defined(KERNEL_VEC4) || defined(KERNEL_PRIVATE)
+layout(std430, binding = 0) readonly buffer X { vec4 x[]; };
+layout(std430, binding = 1) readonly buffer Y { vec4 y[]; };
+#else
+layout(std430, binding = 0) readonly buffer X { float x[]; };
+layout(std430, binding = 1) readonly buffer Y { float y[]; };
+#endif
+
+// The element fed into the reduction: x[i], or x[i] * y[i] for a dot product.
+#if OP == 3
+#define LOAD(i) (x[(i)] * y[(i)])
+#else
+#define LOAD(i) (x[(i)])
+#endif
+
+// The output is a float array, or its bits when the compare-and-swap loop needs uint words.
+#if FLOAT_ATOMIC_ADD
+layout(std430, binding = 2) buffer Out { float out_data[]; };
+#define STORE(i, v) out_data[(i)] = (v)
+void atomic_combine(float value) { atomicAdd(out_data[0], value); }
+#else
+layout(std430, binding = 2) buffer Out { uint out_data[]; };
+#define STORE(i, v) out_data[(i)] = floatBitsToUint(v)
+// Core GLSL has no float atomics: a compare-and-swap loop over the float's bits.
+void atomic_combine(float value) {
+    uint seen = out_data[0];
+    while (true) {
+        uint wanted = floatBitsToUint(COMBINE(uintBitsToFloat(seen), value));
+        if (wanted == seen) return;  // min/max: nothing to change
+        uint old = atomicCompSwap(out_data[0], seen, wanted);
+        if (old == seen) return;
+        seen = old;
+    }
+}
+#endif
+
+// Work-groups beyond GL_MAX_COMPUTE_WORK_GROUP_COUNT.x arrive as rows of a 2-D grid.
+uint flat_group() { return gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x; }
+
+// Smallest power of two >= LOCAL_SIZE, so the tree also works for non-power-of-two groups.
+#define TREE_TOP (LOCAL_SIZE <= 32 ? 32 : LOCAL_SIZE <= 64 ? 64 : LOCAL_SIZE <= 128 ? 128 : \
+                  LOCAL_SIZE <= 256 ? 256 : LOCAL_SIZE <= 512 ? 512 : 1024)
+
+#if !defined(KERNEL_ATOMIC) && !defined(KERNEL_PRIVATE)
+shared float scratch[LOCAL_SIZE];
+
+// Work-group tree with sequential addressing; the result is valid in every invocation.
+float group_reduce(float value) {
+    uint lid = gl_LocalInvocationID.x;
+    scratch[lid] = value;
+    memoryBarrierShared();
+    barrier();
+    for (uint stride = uint(TREE_TOP) / 2u; stride > 0u; stride >>= 1) {
+        if (lid < stride && lid + stride < uint(LOCAL_SIZE))
+            scratch[lid] = COMBINE(scratch[lid], scratch[lid + stride]);
+        memoryBarrierShared();
+        barrier();
+    }
+    return scratch[0];
+}
+
+void write_group_result(uint group, float value) {
+#if FINISH_ATOMIC
+    if (gl_LocalInvocationID.x == 0u) atomic_combine(value);
+#else
+    if (gl_LocalInvocationID.x == 0u) STORE(group, value);
+#endif
+}
+#endif
+
+// Index of the k-th element a work-item folds, for either access pattern.
+#if ACCESS_CONTIGUOUS
+#define ELEMENT(gid, k, stride) ((gid) * uint(ITEMS_PER_THREAD) + uint(k))
+#else
+#define ELEMENT(gid, k, stride) ((gid) + uint(k) * (stride))
+#endif
+
+#if defined(KERNEL_ATOMIC)
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;  // the padding of the 2-D grid
+    uint i = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
+    if (i < n) atomic_combine(LOAD(i));
+}
+
+#elif defined(KERNEL_TREE)
+// Pass 1 of the tree: each work-item adds two elements while loading (Harris kernel 4).
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;  // uniform per work-group, so the barriers stay legal
+    uint base = group * uint(2 * LOCAL_SIZE) + gl_LocalInvocationID.x;
+    float value = base < n ? LOAD(base) : IDENTITY;
+    if (base + uint(LOCAL_SIZE) < n) value = COMBINE(value, LOAD(base + uint(LOCAL_SIZE)));
+    float total = group_reduce(value);
+    if (gl_LocalInvocationID.x == 0u) STORE(group, total);
+}
+
+#elif defined(KERNEL_PARTIALS)
+// Pass 2 of every two-pass variant: one work-group folds the n partials (dot is a sum now).
+void main() {
+    float value = IDENTITY;
+    for (uint i = gl_LocalInvocationID.x; i < n; i += uint(LOCAL_SIZE))
+        value = COMBINE(value, x[i]);
+    float total = group_reduce(value);
+    if (gl_LocalInvocationID.x == 0u) STORE(0, total);
+}
+
+#elif defined(KERNEL_COARSE)
+// Coarsened loop with four independent accumulators (so adds overlap), then the tree. Element
+// k goes to accumulator k % 4 as in reduce.cl; the four are spelled out so no compiler has to
+// index a private array dynamically.
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
+    uint stride = group_count * uint(LOCAL_SIZE);
+    float acc0 = IDENTITY, acc1 = IDENTITY, acc2 = IDENTITY, acc3 = IDENTITY;
+    for (int k = 0; k < ITEMS_PER_THREAD; k += 4) {
+        uint i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
+        uint i2 = ELEMENT(gid, k + 2, stride), i3 = ELEMENT(gid, k + 3, stride);
+        if (i0 < n) acc0 = COMBINE(acc0, LOAD(i0));
+        if (k + 1 < ITEMS_PER_THREAD && i1 < n) acc1 = COMBINE(acc1, LOAD(i1));
+        if (k + 2 < ITEMS_PER_THREAD && i2 < n) acc2 = COMBINE(acc2, LOAD(i2));
+        if (k + 3 < ITEMS_PER_THREAD && i3 < n) acc3 = COMBINE(acc3, LOAD(i3));
+    }
+    float value = COMBINE(COMBINE(COMBINE(acc0, acc1), acc2), acc3);
+    write_group_result(group, group_reduce(value));
+}
+
+#elif defined(KERNEL_VEC4)
+// vec4 loads: n = vectors; the four lanes are four accumulators.
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
+    uint stride = group_count * uint(LOCAL_SIZE);
+    vec4 acc = vec4(IDENTITY);
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        uint i = ELEMENT(gid, k, stride);
+        if (i < n) acc = COMBINE(acc, LOAD(i));
+    }
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    write_group_result(group, group_reduce(value));
+}
+
+#elif defined(KERNEL_PRIVATE)
+// Private memory only: vec4 loads into four vec4 accumulators, no shared memory and no
+// barriers; every work-item writes its own partial (CPU devices run this as one tight loop).
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
+    uint stride = group_count * uint(LOCAL_SIZE);
+    vec4 acc0 = vec4(IDENTITY), acc1 = acc0, acc2 = acc0, acc3 = acc0;
+    int k = 0;
+    for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
+        uint i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
+        uint i2 = ELEMENT(gid, k + 2, stride), i3 = ELEMENT(gid, k + 3, stride);
+        if (i3 < n) {
+            acc0 = COMBINE(acc0, LOAD(i0)); acc1 = COMBINE(acc1, LOAD(i1));
+            acc2 = COMBINE(acc2, LOAD(i2)); acc3 = COMBINE(acc3, LOAD(i3));
+        } else {
+            if (i0 < n) acc0 = COMBINE(acc0, LOAD(i0));
+            if (i1 < n) acc1 = COMBINE(acc1, LOAD(i1));
+            if (i2 < n) acc2 = COMBINE(acc2, LOAD(i2));
+        }
+    }
+    for (; k < ITEMS_PER_THREAD; ++k) {
+        uint i = ELEMENT(gid, k, stride);
+        if (i < n) acc0 = COMBINE(acc0, LOAD(i));
+    }
+    vec4 acc = COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3));
+    STORE(gid, COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w)));
+}
+
+#elif defined(KERNEL_SUBGROUP)
+#if OP == 1
+#define SUBGROUP_REDUCE subgroupMin
+#elif OP == 2
+#define SUBGROUP_REDUCE subgroupMax
+#else
+#define SUBGROUP_REDUCE subgroupAdd
+#endif
+// Grid-stride loop, subgroup reduction in registers, one shared slot per subgroup, then the tree.
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint lid = gl_LocalInvocationID.x;
+    uint gid = group * uint(LOCAL_SIZE) + lid;
+    uint stride = group_count * uint(LOCAL_SIZE);
+    float value = IDENTITY;
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        uint i = gid + uint(k) * stride;
+        if (i < n) value = COMBINE(value, LOAD(i));
+    }
+    value = SUBGROUP_REDUCE(value);
+    scratch[lid] = IDENTITY;
+    memoryBarrierShared();
+    barrier();
+    if (gl_SubgroupInvocationID == 0u) scratch[gl_SubgroupID] = value;
+    memoryBarrierShared();
+    barrier();
+    write_group_result(group, group_reduce(scratch[lid]));
+}
+#endif

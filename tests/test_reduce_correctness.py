@@ -1,0 +1,106 @@
+"""Every reduce variant on every available device against the float64 NumPy reference, with
+fresh random inputs each session (the seed is printed on failure)."""
+
+from __future__ import annotations
+
+import secrets
+
+import numpy as np
+import pytest
+
+from conftest import open_all
+from gpgpu.measure import MeasureConfig, measure
+from gpgpu.workloads import get
+from gpgpu.workloads.spec import Cell
+
+REDUCE = get("reduce")
+SEED = secrets.randbits(32)
+QUICK = MeasureConfig(warmup=0, min_samples=2, max_samples=3, budget_s=0.01, end_to_end_budget_s=0.0)
+
+# Launch shapes: a non-power-of-two work-group, and both access patterns and finishes.
+SHAPES = {
+    "atomic": [{"local_size": 64}],
+    "tree-local": [{"local_size": 64}, {"local_size": 96}],
+    "coarsened": [{"local_size": 64, "items_per_thread": 8, "access": a, "finish": f}
+                  for a in ("strided", "contiguous") for f in ("two-pass", "atomic")],
+    "subgroup": [{"local_size": 64, "items_per_thread": 8}],
+    "vec4": [{"local_size": 64, "items_per_thread": 8, "access": a} for a in ("strided", "contiguous")],
+    "private": [{"local_size": 32, "items_per_thread": 16, "access": a} for a in ("strided", "contiguous")],
+    "library": [{}],
+}
+
+
+def cases():
+    for slug in open_all():
+        backend = slug.split(":")[0]
+        for variant in REDUCE.backend_variants(backend):
+            for shape in SHAPES[variant]:
+                if backend == "warp" and slug == "warp:cpu" and shape.get("local_size", 256) != 256:
+                    shape = {**shape, "local_size": 256}  # warp:cpu runs one launch shape only
+                for op in ("sum", "min", "max", "dot"):
+                    for data in ("normal", "integer"):
+                        yield pytest.param(slug, variant, {"n": 2**14, "op": op, "data": data, **shape},
+                                           id=f"{slug}-{variant}-{op}-{data}-" + "-".join(map(str, shape.values())))
+
+
+def run_cell(devices, slug, variant, params, host_memory="copy"):
+    full = {"host_memory": host_memory, **params}
+    names = REDUCE.variant_axes(variant)
+    defaults = {a: REDUCE.axes[a].default[0] for a in names}
+    state = {a: full.get(a, defaults[a]) for a in names}
+    cell = Cell("reduce", variant, slug, tuple(state.items()))
+    inputs = REDUCE.make_inputs(cell.p, np.random.default_rng(SEED))
+    ref = REDUCE.reference(cell.p, inputs)
+    return measure(cell, REDUCE, devices[slug], inputs, ref, QUICK)
+
+
+@pytest.mark.parametrize("slug, variant, params", list(cases()))
+def test_reduce_matches_numpy(devices, slug, variant, params):
+    record = run_cell(devices, slug, variant, params)
+    assert record["status"] in ("verified", "skipped"), f"seed {SEED}: {record['reason']}"
+    if record["status"] == "skipped":
+        assert record["reason"], "a skip must carry its reason"
+    else:
+        assert record["check"]["ok"] and record["check_after"]["ok"]
+        assert record["stats"]["n"] >= 1 and record["stats"]["median"] > 0
+
+
+def test_every_kernel_variant_verifies_somewhere_per_kernel_backend(devices):
+    """A backend that skips every variant would pass the test above while proving nothing."""
+    for slug in [s for s in devices if s.split(":")[0] in ("opencl", "glsl", "warp")]:
+        verified = [v for v in REDUCE.backend_variants(slug.split(":")[0])
+                    if run_cell(devices, slug, v, {"n": 2**12, "op": "sum", "data": "normal",
+                                                   **SHAPES[v][0]})["status"] == "verified"]
+        assert len(verified) >= 3, f"{slug}: only {verified} verify"
+
+
+@pytest.mark.parametrize("strategy", ["copy", "pinned", "mapped", "zero-copy", "svm"])
+def test_host_memory_strategies_verify_or_skip_with_reason(devices, strategy):
+    for slug in devices:
+        backend = slug.split(":")[0]
+        variant = "coarsened" if "coarsened" in REDUCE.backend_variants(backend) else "library"
+        if variant not in REDUCE.backend_variants(backend):
+            continue
+        record = run_cell(devices, slug, variant, {"n": 2**14, "op": "sum", "data": "normal", **SHAPES[variant][0]},
+                          host_memory=strategy)
+        assert record["status"] in ("verified", "skipped"), f"{slug} {strategy}: {record['reason']}"
+        if record["status"] == "skipped":
+            assert strategy in record["reason"]
+        elif record.get("end_to_end"):
+            assert record["end_to_end"]["stats"]["median"] > 0
+
+
+def test_two_pass_tree_is_deterministic(devices):
+    for slug in devices:
+        if "tree-local" not in REDUCE.backend_variants(slug.split(":")[0]):
+            continue
+        c = Cell("reduce", "tree-local", slug, (("n", 2**14), ("op", "sum"), ("data", "normal"),
+                                                ("host_memory", "copy"), ("local_size", 256)))
+        inputs = REDUCE.make_inputs(c.p, np.random.default_rng(SEED))
+        launch = REDUCE.setup_for("tree-local", c.backend)(c, devices[slug], inputs)
+        values = []
+        for _ in range(2):
+            launch.run()
+            devices[slug].synchronize()
+            values.append(launch.outputs()["result"].tobytes())
+        assert values[0] == values[1], slug

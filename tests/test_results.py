@@ -1,0 +1,54 @@
+import sqlite3
+
+import pytest
+
+from gpgpu.errors import GpgpuError
+from gpgpu.results import SCHEMA_VERSION, Results, load, parse_run_ref
+from gpgpu.workloads.spec import Cell, Traffic
+
+CELL = Cell("reduce", "tree-local", "opencl:x:y", (("n", 1024), ("op", "sum")))
+VERIFIED = {"status": "verified", "reason": "", "timer": "t", "samples": [1e-3, 2e-3, 3e-3],
+            "stats": {"median": 2e-3, "min": 1e-3, "iqr": 1e-3, "rel_noise": 0.5, "n": 3},
+            "check": {"ok": True}}
+
+
+def test_cells_are_committed_with_samples_and_traffic(tmp_path):
+    db = tmp_path / "r.sqlite"
+    results = Results(db)
+    run = results.start_run("gpgpu run", 7, {"m": 1}, {"host": "h"})
+    results.add_device(run, {"slug": "opencl:x:y", "backend": "opencl", "hardware": "cpu:h",
+                             "fingerprint": "f", "name": "dev"})
+    results.add_cell(run, CELL, VERIFIED, Traffic(4096, 4, 1024))
+    # a second connection sees the row before the run finishes: nothing waits for the end
+    rows = sqlite3.connect(db).execute("SELECT status, samples, gbps FROM cells").fetchall()
+    assert rows[0][0] == "verified" and rows[0][1] == "[0.001, 0.002, 0.003]"
+    assert abs(rows[0][2] - 4100 / 2e-3 / 1e9) < 1e-12
+    results.finish_run(run, "complete")
+    loaded = load(parse_run_ref(f"{db}#{run}"))
+    assert loaded["status"] == "complete" and loaded["seed"] == 7
+    assert loaded["cells"][0]["params"] == {"n": 1024, "op": "sum"}
+    assert loaded["devices"]["opencl:x:y"]["name"] == "dev"
+    assert results.done_keys(run) == {CELL.key()}
+
+
+def test_schema_version_is_checked(tmp_path):
+    db = tmp_path / "r.sqlite"
+    Results(db).close()
+    con = sqlite3.connect(db)
+    con.execute("UPDATE meta SET value='999' WHERE key='schema_version'")
+    con.commit()
+    with pytest.raises(GpgpuError, match=f"reads {SCHEMA_VERSION}"):
+        Results(db)
+
+
+@pytest.mark.parametrize("text", ["lastest", "run.txt", "r.sqlite#x"])
+def test_bad_run_references(text):
+    with pytest.raises(GpgpuError):
+        parse_run_ref(text)
+
+
+def test_missing_run_names_the_valid_ones(tmp_path):
+    results = Results(tmp_path / "r.sqlite")
+    run = results.start_run("c", 1, {}, {})
+    with pytest.raises(GpgpuError, match=f"runs: {run}"):
+        results.run(run + 5)
