@@ -169,3 +169,22 @@ def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) ->
         else:
             values.append(axis.parse_many(raw if isinstance(raw, list) else [raw]))
     return [dict(zip(names, combo)) for combo in itertools.product(*values)]
+
+
+def planned_skips(cells: list[Cell], ignored_axes: dict[str, dict[str, str]]) -> dict[str, str]:
+    """Cells that differ only in an axis their device ignores: the first runs, the rest are
+    skipped with the device's reason (cell key -> reason)."""
+    skips: dict[str, str] = {}
+    kept: set[tuple] = set()
+    for cell in cells:
+        ignored = ignored_axes.get(cell.device, {})
+        axes = [a for a in ignored if a in cell.p]
+        if not axes:
+            continue
+        rest = tuple((k, v) for k, v in cell.params if k not in axes)
+        group = (cell.workload, cell.variant, cell.device, rest)
+        if group in kept:
+            skips[cell.key()] = "; ".join(ignored[a] for a in axes)
+        else:
+            kept.add(group)
+    return skips

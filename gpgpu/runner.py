@@ -11,7 +11,7 @@ from typing import Any, Callable
 from gpgpu import backends, provenance, workloads
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.errors import GpgpuError
-from gpgpu.matrix import Matrix, Selection, expand
+from gpgpu.matrix import Matrix, Selection, expand, planned_skips
 from gpgpu.results import Results
 from gpgpu.workloads import ceiling
 from gpgpu.workloads.spec import Cell
@@ -171,10 +171,12 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
             if info["slug"] in per_device:
                 results.add_device(run_id, info)
         todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in per_device.items()}
+        skips = planned_skips([c for cells in todo.values() for c in cells],
+                              {d["slug"]: d.get("ignored_axes", {}) for d in devices})
         total = sum(len(c) for c in todo.values())
         status = "interrupted"
         try:
-            _measure_all(results, run_id, todo, options, total, on_progress)
+            _measure_all(results, run_id, todo, skips, options, total, on_progress)
             status = "complete"
         finally:
             results.finish_run(run_id, status)
@@ -194,7 +196,7 @@ def _open_run(results: Results, options: RunOptions, matrix: Matrix, found: dict
     return run_id, set()
 
 
-def _measure_all(results, run_id, todo, options, total, on_progress) -> None:
+def _measure_all(results, run_id, todo, skips, options, total, on_progress) -> None:
     worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
     done = 0
     for slug, cells in todo.items():
@@ -203,7 +205,10 @@ def _measure_all(results, run_id, todo, options, total, on_progress) -> None:
         worker = DeviceWorker(slug, worker_options)
         try:
             for cell in cells:
-                record = _measure_cell(worker, cell, options.timeout_s)
+                if cell.key() in skips:
+                    record = {"status": "skipped", "reason": skips[cell.key()]}
+                else:
+                    record = _measure_cell(worker, cell, options.timeout_s)
                 spec = workloads.get(cell.workload)
                 traffic = spec.traffic(cell) if record.get("status") == "verified" else None
                 results.add_cell(run_id, cell, record, traffic)

@@ -90,3 +90,14 @@ def test_every_spec_axis_default_is_valid():
     spec = get("reduce")
     for axis in spec.axes.values():
         assert axis.parse_many(axis.default) == axis.default
+
+
+def test_ignored_axes_run_the_first_value_and_skip_the_rest():
+    m = matrix.load(matrix.preset("quick"))
+    sel = matrix.Selection(variants=["tree-local"], overrides={"n": ["2^12"], "op": ["sum"],
+                                                               "local_size": ["64", "128"]})
+    cells = matrix.expand(m, ["warp:cpu", "opencl:a:b"], sel)
+    skips = matrix.planned_skips(cells, {"warp:cpu": {"local_size": "one thread"}})
+    skipped = [c for c in cells if c.key() in skips]
+    assert [(c.device, c.p["local_size"]) for c in skipped] == [("warp:cpu", 128)]
+    assert skips[skipped[0].key()] == "one thread"

@@ -35,8 +35,6 @@ def cases():
         backend = slug.split(":")[0]
         for variant in REDUCE.backend_variants(backend):
             for shape in SHAPES[variant]:
-                if backend == "warp" and slug == "warp:cpu" and shape.get("local_size", 256) != 256:
-                    shape = {**shape, "local_size": 256}  # warp:cpu runs one launch shape only
                 for op in ("sum", "min", "max", "dot"):
                     for data in ("normal", "integer"):
                         yield pytest.param(slug, variant, {"n": 2**14, "op": op, "data": data, **shape},

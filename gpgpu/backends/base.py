@@ -46,6 +46,8 @@ class DeviceInfo:
     host_memory: dict[str, str | None] = field(default_factory=dict)  # strategy -> None | reason
     timer: str = ""
     extensions: list[str] = field(default_factory=list)
+    # Launch axes that mean nothing on this device (axis -> reason): only one value runs there.
+    ignored_axes: dict[str, str] = field(default_factory=dict)
 
     @property
     def hardware(self) -> str:

@@ -11,8 +11,8 @@ import ctypes
 import math
 import os
 import re
-import time
-from dataclasses import dataclass, field
+import weakref
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -111,8 +111,10 @@ class RawGL:
         "glGetInteger64v": (None, (ctypes.c_uint, ctypes.POINTER(ctypes.c_int64))),
         "glGetProgramiv": (None, (ctypes.c_uint, ctypes.c_uint, ctypes.POINTER(ctypes.c_int))),
         "glGenBuffers": (None, (ctypes.c_int, ctypes.POINTER(ctypes.c_uint))),
+        "glDeleteBuffers": (None, (ctypes.c_int, ctypes.POINTER(ctypes.c_uint))),
         "glBindBuffer": (None, (ctypes.c_uint, ctypes.c_uint)),
-        "glBufferStorage": (None, (ctypes.c_uint, ctypes.c_ssize_t, ctypes.c_void_p, ctypes.c_uint)),
+        "glBufferStorage": (None, (ctypes.c_uint, ctypes.c_ssize_t, ctypes.c_void_p,
+                                    ctypes.c_uint)),
         "glClearBufferSubData": (None, (ctypes.c_uint, ctypes.c_uint, ctypes.c_ssize_t,
                                          ctypes.c_ssize_t, ctypes.c_uint, ctypes.c_uint,
                                          ctypes.c_void_p)),
@@ -178,7 +180,6 @@ class GLSLProgram:
     local_size: tuple[int, int, int]
     shared_bytes: int | None = None
     name: str = ""
-    _uniforms: dict[str, Any] = field(default_factory=dict)
 
     def dispatch(self, groups: int, buffers: dict[int, Any], **uniforms: int | float) -> None:
         """Launch `groups` work-groups, folded into a 2-D grid; the shader reads the real count
@@ -200,7 +201,9 @@ class GLSLProgram:
         """glDispatchCompute as given, then glGetError: an oversized grid runs nothing and only
         sets GL_INVALID_VALUE, which must not pass for a result."""
         self.shader.run(gx, gy, gz)
-        self.device.check_error(f"glDispatchCompute({gx}, {gy}, {gz}) of {self.name or self.source_path}")
+        self.device.check_error(f"glDispatchCompute({gx}, {gy}, {gz}) of {self.name}",
+                                f"GL_MAX_COMPUTE_WORK_GROUP_COUNT is "
+                                f"{self.device.info.max_dispatch}")
 
 
 # ---- the device -----------------------------------------------------------------------------
@@ -212,6 +215,7 @@ class GLSLDevice(Device):
         # Without "auto", moderngl keeps every buffer until the context dies: cells would leak.
         ctx.gc_mode = "auto"
         self.gl = RawGL()
+        self._open = True
         self._programs: dict[str, GLSLProgram] = {}
         self.info = self._describe()
         self._query = None
@@ -256,7 +260,8 @@ class GLSLDevice(Device):
         if "GL_KHR_shader_subgroup" in extensions:
             stages = self.gl.integer(GL_SUBGROUP_SUPPORTED_STAGES_KHR) or 0
             ops = self.gl.integer(GL_SUBGROUP_SUPPORTED_FEATURES_KHR) or 0
-            subgroups = bool(stages & GL_COMPUTE_SHADER_BIT and ops & GL_SUBGROUP_FEATURE_ARITHMETIC_BIT_KHR)
+            subgroups = bool(stages & GL_COMPUTE_SHADER_BIT
+                             and ops & GL_SUBGROUP_FEATURE_ARITHMETIC_BIT_KHR)
             width = self.gl.integer(GL_SUBGROUP_SIZE_KHR)
         elif "GL_NV_shader_thread_group" in extensions:
             width = self.gl.integer(GL_WARP_SIZE_NV)
@@ -322,13 +327,11 @@ class GLSLDevice(Device):
         """glMemoryBarrier(ALL): shader writes become visible to the next pass and to reads."""
         self.ctx.memory_barrier()
 
-    def check_error(self, what: str) -> None:
+    def check_error(self, what: str, hint: str = "") -> None:
         """Raise on any GL error since the last check (moderngl's ctx.error reads glGetError)."""
         error = self.ctx.error
         if error != "GL_NO_ERROR":
-            limits = self.info.max_dispatch
-            raise GpgpuError(f"GL error {error} after {what} "
-                             f"(GL_MAX_COMPUTE_WORK_GROUP_COUNT={limits})")
+            raise GpgpuError(f"GL error {error} after {what}" + (f" ({hint})" if hint else ""))
 
     def grid(self, groups: int) -> tuple[int, int]:
         """A 2-D dispatch holding `groups` work-groups within GL_MAX_COMPUTE_WORK_GROUP_COUNT."""
@@ -408,11 +411,12 @@ class GLSLDevice(Device):
         buffer.read_into(out, size=out.nbytes)
         return out
 
-    def mapped_buffer(self, nbytes: int) -> tuple[Any, np.ndarray]:
+    def mapped_buffer(self, nbytes: int) -> tuple[Any, np.ndarray, int]:
         """Immutable storage mapped once for persistent, coherent writes (GL_ARB_buffer_storage).
 
-        moderngl allocates with glBufferData, so the store is made raw and handed to moderngl
-        as an external buffer (it deletes it on release, which also unmaps it)."""
+        moderngl allocates with glBufferData, so the store is made raw and wrapped as an external
+        buffer. moderngl never deletes an external buffer: the caller owns the returned GL name
+        and frees it with delete_buffer (which also unmaps it)."""
         gl = self.gl
         flags = GL_MAP_WRITE_BIT | GL_MAP_PERSISTENT_BIT | GL_MAP_COHERENT_BIT
         glo = ctypes.c_uint(0)
@@ -427,10 +431,16 @@ class GLSLDevice(Device):
         if not pointer:
             raise GpgpuError("glMapBufferRange returned NULL for a persistent mapping")
         view = np.ctypeslib.as_array((ctypes.c_uint8 * nbytes).from_address(pointer))
-        return buffer, view
+        return buffer, view, glo.value
+
+    def delete_buffer(self, glo: int) -> None:
+        """glDeleteBuffers on a name this backend made; a no-op once the context is closed."""
+        if self._open:
+            self.gl.glDeleteBuffers(1, ctypes.byref(ctypes.c_uint(glo)))
 
     def close(self) -> None:
         self._programs.clear()
+        self._open = False
         self.ctx.release()
 
 
@@ -450,8 +460,10 @@ class HostInput:
         if strategy == "copy":
             self.arg = device.ctx.buffer(reserve=nbytes)
         else:
-            self.arg, raw = device.mapped_buffer(nbytes)
+            self.arg, raw, glo = device.mapped_buffer(nbytes)
             self._view = raw.view(self.host.dtype).reshape(self.host.shape)
+            # The mapping lives as long as this input: the view must never outlive the store.
+            weakref.finalize(self, device.delete_buffer, glo)
         self.upload()
         device.synchronize()
 
@@ -466,7 +478,8 @@ class HostInput:
 def _host_memory(features: dict[str, Any]) -> dict[str, str | None]:
     return {
         "copy": None,
-        "mapped": None if features["buffer_storage"] else "no GL_ARB_buffer_storage (persistent mapping)",
+        "mapped": None if features["buffer_storage"]
+        else "no GL_ARB_buffer_storage (persistent mapping)",
         "pinned": "GL has no pinned host allocations (use mapped)",
         "zero-copy": "GL cannot wrap host memory in a buffer (GL_AMD_pinned_memory aside)",
         "svm": "GL has no shared virtual memory",
@@ -479,7 +492,8 @@ def _vendor_slug(vendor: str) -> str:
 
 
 def _renderer_slug(renderer: str) -> str:
-    # "llvmpipe (LLVM 15.0.6, 256 bits)" -> llvmpipe; "NVIDIA H100 80GB HBM3/PCIe/SSE2" -> h100-80gb-hbm3
+    # "llvmpipe (LLVM 15.0.6, 256 bits)" -> llvmpipe
+    # "NVIDIA H100 80GB HBM3/PCIe/SSE2" -> h100-80gb-hbm3
     name = re.sub(r"\s*\(.*?\)", "", renderer)
     name = re.sub(r"/.*$", "", name)
     name = re.sub(r"\bNVIDIA\b", "", name, flags=re.I)

@@ -55,7 +55,7 @@ class JaxDevice(Device):
         self.info = DeviceInfo(
             slug=slug, backend="jax", name=name, vendor="jax",
             kind="cpu" if is_cpu else "gpu", api_version=f"jax {jax.__version__}",
-            driver_version=str(getattr(dev, "client", "") and dev.client.platform_version),
+            driver_version=str(getattr(getattr(dev, "client", None), "platform_version", "")),
             compute_units=os.cpu_count() if is_cpu else None,
             llc_bytes=host_llc_bytes() if is_cpu else None,
             host_memory={"copy": None, **BASELINE_ONLY}, timer=TIMER)

@@ -123,6 +123,8 @@ class OpenCLDevice(Device):
             "svm_coarse": bool(svm_caps & cl.device_svm_capabilities.COARSE_GRAIN_BUFFER),
             "svm_fine": bool(svm_caps & cl.device_svm_capabilities.FINE_GRAIN_BUFFER),
             "platform": self.platform.name,
+            "platform_version": self.platform.version.strip(),
+            "device_version": dev.version.strip(),
         }
         subgroup_width = None
         if self.is_nvidia:
@@ -139,8 +141,8 @@ class OpenCLDevice(Device):
             name=dev.name.strip(),
             vendor=dev.vendor.strip(),
             kind=kind,
-            api_version=dev.version.strip(),
-            driver_version=f"{self.platform.version.strip()} / driver {dev.driver_version}",
+            api_version=" ".join(dev.version.split()[:2]),  # "OpenCL 3.0"
+            driver_version=f"{_platform_slug(self.platform)} {dev.driver_version}",
             compute_units=dev.max_compute_units,
             max_work_group_size=dev.max_work_group_size,
             max_work_item_sizes=list(dev.max_work_item_sizes),
@@ -170,7 +172,7 @@ class OpenCLDevice(Device):
     def build(self, kernel: str, defines: dict[str, object]) -> BuiltProgram:
         source = kernelsrc.read(kernel)
         options = [f"-D{k}={v}" for k, v in define_items(defines)]
-        options.append("-cl-std=CL1.2" if not self.info.api_version.startswith("OpenCL 3") else "-cl-std=CL3.0")
+        options.append("-cl-std=CL3.0" if self.info.api_version.startswith("OpenCL 3") else "-cl-std=CL1.2")
         if self.is_nvidia:
             options.append("-cl-nv-verbose")
         key = source_hash(source, defines, self.info.fingerprint() + " ".join(options))

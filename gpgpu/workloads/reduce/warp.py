@@ -1,8 +1,8 @@
 """reduce in NVIDIA Warp (kernels/reduce/reduce_warp.py), the same geometry as reduce.cl.
 
-Warp runs a CPU kernel on one thread, so launch axes mean nothing on warp:cpu: only the axis
-default local_size=256 runs there (its geometry still decides how many partials pass 1 writes),
-every other local_size is skipped with that reason. Warp and its kernels are imported inside
+Warp runs a CPU kernel on one thread, so launch axes mean nothing on warp:cpu: the harness runs
+only the first local_size of a sweep there (DeviceInfo.ignored_axes) and skips the others with that
+reason; the local_size still decides how many partials pass 1 writes. Warp and its kernels are imported inside
 setup, so listing this module's variants works without Warp installed.
 """
 
@@ -19,7 +19,6 @@ from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
-CPU_LOCAL_SIZE = 256  # the local_size axis default: the one launch shape warp:cpu runs
 WARP_SIZE = 32
 
 
@@ -93,12 +92,8 @@ def setup_library(cell: Cell, device, inputs: dict) -> Launch:
 def _check_device(cell: Cell, info) -> None:
     p = cell.p
     _check_host_memory(p["host_memory"], info)
-    ls = p.get("local_size", CPU_LOCAL_SIZE)
-    if info.kind == "cpu":
-        if ls != CPU_LOCAL_SIZE:
-            raise Skip("warp:cpu runs a kernel on one thread: local_size has no meaning there")
-    else:
-        require_local_size(ls, info.max_work_group_size, "Warp's CUDA block limit")
+    if info.kind != "cpu":
+        require_local_size(p.get("local_size", 1), info.max_work_group_size, "Warp's CUDA block limit")
 
 
 def _check_host_memory(strategy: str, info) -> None:
