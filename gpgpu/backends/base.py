@@ -90,6 +90,16 @@ class Device:
     def close(self) -> None:
         """Release the context; the default has nothing to release."""
 
+    def reuse(self, key: tuple, make: Callable[[], Any], keep: int = 3) -> Any:
+        """Device memory shared by consecutive cells, made once (untimed setup): the ceilings'
+        working set is gigabytes on a CPU, where first-touching it costs seconds per cell."""
+        cache = self.__dict__.setdefault("_reused", {})
+        if key not in cache:
+            while len(cache) >= keep:
+                cache.pop(next(iter(cache)))
+            cache[key] = make()
+        return cache[key]
+
 
 def wall_time(run: Callable[[], Any], synchronize: Callable[[], None]) -> float:
     """Wall clock around one launch and a synchronize: the timer of host-executed backends."""

@@ -58,7 +58,8 @@ layout(std430, binding = 0) buffer Sink { float sink[]; };
 uniform uint iterations;
 void main() {
     float a = float(gl_GlobalInvocationID.x) * 1e-6, b = 1.0;
-    for (uint i = 0u; i < iterations; ++i) { b = fma(b, 0.9999, a); a = fma(a, 0.9999, b); }
+    // a dependent, bounded chain (a -> 1, b -> 1000 a): no early exit, no overflow
+    for (uint i = 0u; i < iterations; ++i) { a = a * 0.999 + 0.001; b = b * 0.999 + a; }
     sink[gl_GlobalInvocationID.x] = a + b;  // keeps the loop alive
 }
 """

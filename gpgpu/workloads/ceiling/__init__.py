@@ -23,7 +23,8 @@ FMA_M, FMA_C = 0.999, 0.001  # a <- a * m + c converges to 1: stable in float32
 # Launch shapes swept per device: (local_size, items_per_thread as float4s, access)
 SHAPES = {
     "gpu": [(256, 4, "strided"), (512, 8, "strided"), (1024, 16, "strided"), (256, 32, "strided")],
-    "cpu": [(64, 1024, "contiguous"), (256, 256, "contiguous"), (64, 64, "strided")],
+    # one chunk per work-item suits PoCL and llvmpipe; Warp's single CPU thread prefers strided
+    "cpu": [(256, 256, "contiguous"), (256, 16, "strided")],
 }
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**10}
 
@@ -44,7 +45,7 @@ VARIANTS = [
 class Ceiling(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
         # Small positive integers: every partial sum is exact, so a skipped element shows.
-        return {"x": rng.integers(1, 5, params["n"], dtype=np.int8).astype(np.float32)}
+        return {"x": rng.integers(1, 5, params["n"], dtype=np.uint8).astype(np.float32)}
 
     def reference(self, params: dict, inputs: dict) -> dict:
         return {"total": float(inputs["x"].sum(dtype=np.float64))}

@@ -36,8 +36,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         groups, elements = stream_groups(cell), p["n"] // 4
         count = p["n"] if cell.variant == "copy" else groups * ls
     grid = device.grid(groups)
-    x = device.input_buffer(inputs["x"], "copy")
-    out = device.empty(count, np.float32)
+    # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)
     run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, n=elements)  # noqa: E731
     report = device.kernel_report(program)

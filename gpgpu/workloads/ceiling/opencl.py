@@ -18,14 +18,15 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     name = f"ceiling_{cell.variant}"
     kernel = built.kernel(name)
     report = device.kernel_report(built, name)
-    x = device.input_buffer(inputs["x"], "copy")
+    # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
     q = device.queue
     if cell.variant == "fma":
         groups, count, args_n = fma_groups(cell), p["n"], np.uint32(p["n"])
     else:
         groups, args_n = stream_groups(cell), np.uint32(p["n"] // 4)
         count = p["n"] if cell.variant == "copy" else groups * ls
-    out = device.empty(count, np.float32)
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)
     run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, args_n)  # noqa: E731
     return Launch(

@@ -26,14 +26,15 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     ls = p["local_size"]
     if info.kind != "cpu":
         require_local_size(ls, info.max_work_group_size, "Warp's CUDA block limit")
-    x = device.input_buffer(inputs["x"], "copy")
+    # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
     if cell.variant == "fma":
         groups, count = fma_groups(cell), p["n"]
     else:
         groups = stream_groups(cell)
         count = p["n"] if cell.variant == "copy" else groups * ls
     global_size = groups * ls
-    out = device.empty(count, np.float32)
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)  # poisoned: an element the kernel skips fails the check
 
     if cell.variant == "fma":

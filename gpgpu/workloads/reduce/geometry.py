@@ -69,7 +69,7 @@ def require_local_size(ls: int, limit: int | None, what: str) -> None:
         raise Skip(f"local_size={ls} exceeds {what} ({limit})")
 
 
-def defines(cell: Cell, pl: Plan, use_subgroups: bool = False) -> dict[str, int]:
+def defines(cell: Cell, pl: Plan, use_subgroups: int = 0) -> dict[str, int]:
     p = cell.p
     return {
         "OP": OP_CODE[p["op"]],

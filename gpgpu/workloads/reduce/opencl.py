@@ -20,10 +20,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     reason = info.host_memory.get(p["host_memory"])
     if reason:
         raise Skip(f"host_memory={p['host_memory']}: {reason}")
-    use_subgroups = cell.variant == "subgroup"
-    if use_subgroups and not info.features.get("subgroups"):
-        raise Skip(f"{info.name} has no cl_khr_subgroups")
     pl = plan(cell)
+    use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0
     require_local_size(pl.local_size, info.max_work_group_size, "the device's max work-group size")
     built = device.build(KERNEL_FILE, defines(cell, pl, use_subgroups))
     pass1 = built.kernel(PASS1[cell.variant])
@@ -71,6 +69,17 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                      report["local_mem_bytes"], **_without(report, "registers")),
         launch_shape=_shape(pl),
     )
+
+
+def subgroup_mode(cell: Cell, device, pl: Plan) -> int:
+    """1: cl_khr_subgroups; 2: NVIDIA's warp shuffle by inline PTX; otherwise skip."""
+    if device.info.features.get("subgroups"):
+        return 1
+    if device.is_nvidia:
+        if pl.local_size % 32:
+            raise Skip(f"the PTX warp-shuffle reduction needs local_size % 32 == 0, got {pl.local_size}")
+        return 2
+    raise Skip(f"{device.info.name} has no cl_khr_subgroups")
 
 
 def _shape(pl: Plan) -> dict:
