@@ -25,7 +25,8 @@ SHAPES = {
                   for a in ("strided", "contiguous") for f in ("two-pass", "atomic")],
     "subgroup": [{"local_size": 64, "items_per_thread": 8}],
     "vec4": [{"local_size": 64, "items_per_thread": 8, "access": a} for a in ("strided", "contiguous")],
-    "private": [{"local_size": 32, "items_per_thread": 16, "access": a} for a in ("strided", "contiguous")],
+    "private": [{"local_size": 32, "items_per_thread": 16, "access": a, "vector_width": w}
+                for a in ("strided", "contiguous") for w in (4, 16)],
     "library": [{}],
 }
 

@@ -83,17 +83,20 @@ def availability() -> str | None:
     except OSError:
         return f"libEGL.so.1 not found ({EGL_HINT})"
     try:
-        ctx = moderngl.create_standalone_context(backend="egl")
+        # Ask for 4.3 itself: without `require`, NVIDIA's EGL hands out a 3.3 context.
+        moderngl.create_standalone_context(require=430, backend="egl").release()
+        return None
     except Exception as exc:
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl")
+    except Exception:
         return f"no EGL OpenGL context: {first} ({EGL_HINT})"
     try:
-        version, code = ctx.info["GL_VERSION"], ctx.version_code
+        version = ctx.info["GL_VERSION"]
     finally:
         ctx.release()
-    if code < 430:
-        return f"OpenGL {version} found; compute shaders need OpenGL 4.3"
-    return None
+    return f"OpenGL {version} found; compute shaders need OpenGL 4.3 ({first})"
 
 
 def open_devices(config: dict | None = None) -> list["GLSLDevice"]:

@@ -1,4 +1,4 @@
-// Device ceilings. Injected (-D): LOCAL_SIZE, ITEMS_PER_THREAD (float4s per work-item),
+// Device ceilings. Injected (-D): LOCAL_SIZE, ITEMS_PER_THREAD (vectors per work-item), VECTOR_WIDTH,
 // ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FMA_ITERATIONS, FMA_CHAINS,
 // FMA_M, FMA_C.
 
@@ -8,11 +8,24 @@
 #define ELEMENT(gid, k, stride) ((gid) + (k) * (stride))
 #endif
 
-// Read-only stream: four float4 accumulators per work-item; one partial sum out per work-item.
+#define VTYPE_(w) float##w
+#define VTYPE_W(w) VTYPE_(w)
+#define VTYPE VTYPE_W(VECTOR_WIDTH)
+
+inline float horizontal4(float4 v) { return (v.x + v.y) + (v.z + v.w); }
+#if VECTOR_WIDTH == 16
+inline float horizontal(float16 v) { const float8 h = v.lo + v.hi; return horizontal4(h.lo + h.hi); }
+#elif VECTOR_WIDTH == 8
+inline float horizontal(float8 v) { return horizontal4(v.lo + v.hi); }
+#else
+inline float horizontal(float4 v) { return horizontal4(v); }
+#endif
+
+// Read-only stream: four vector accumulators per work-item; one partial sum out per work-item.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
-void ceiling_read(const __global float4* x, __global float* partial, const unsigned int n4) {
+void ceiling_read(const __global VTYPE* x, __global float* partial, const unsigned int n4) {
     const size_t gid = get_global_id(0), stride = get_global_size(0);
-    float4 acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f;
+    VTYPE acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f;
     int k = 0;
     for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
         const size_t i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
@@ -29,13 +42,12 @@ void ceiling_read(const __global float4* x, __global float* partial, const unsig
         const size_t i = ELEMENT(gid, k, stride);
         if (i < n4) acc0 += x[i];
     }
-    const float4 s = (acc0 + acc1) + (acc2 + acc3);
-    partial[gid] = (s.x + s.y) + (s.z + s.w);
+    partial[gid] = horizontal((acc0 + acc1) + (acc2 + acc3));
 }
 
 // Read + write stream.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
-void ceiling_copy(const __global float4* x, __global float4* y, const unsigned int n4) {
+void ceiling_copy(const __global VTYPE* x, __global VTYPE* y, const unsigned int n4) {
     const size_t gid = get_global_id(0), stride = get_global_size(0);
     for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
         const size_t i = ELEMENT(gid, k, stride);

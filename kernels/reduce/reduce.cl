@@ -1,7 +1,7 @@
 // Reductions (sum / min / max / dot) of float32 vectors.
 // Injected by the harness (-D): OP (0 sum, 1 min, 2 max, 3 dot), LOCAL_SIZE, ITEMS_PER_THREAD,
 // ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FINISH_ATOMIC (0 / 1),
-// USE_SUBGROUPS (0 / 1).
+// USE_SUBGROUPS (0 none, 1 cl_khr_subgroups, 2 NVIDIA inline-PTX warp shuffle), VECTOR_WIDTH.
 
 #if OP == 0
 #define IDENTITY 0.0f
@@ -20,10 +20,10 @@
 // The element fed into the reduction: x[i], or x[i] * y[i] for a dot product.
 #if OP == 3
 #define LOAD(i) (x[(i)] * y[(i)])
-#define LOAD4(i) (vload4((i), x) * vload4((i), y))
+#define LOAD4(i) (((const __global float4*)x)[(i)] * ((const __global float4*)y)[(i)])
 #else
 #define LOAD(i) (x[(i)])
-#define LOAD4(i) (vload4((i), x))
+#define LOAD4(i) (((const __global float4*)x)[(i)])
 #endif
 
 #define ACCUMULATORS 4
@@ -134,7 +134,7 @@ void reduce_vec4(const __global float* x, const __global float* y, __global floa
     write_group_result(out, group_reduce(scratch, value));
 }
 
-#if USE_SUBGROUPS
+#if USE_SUBGROUPS == 1
 #pragma OPENCL EXTENSION cl_khr_subgroups : enable
 #if OP == 1
 #define SUBGROUP_REDUCE sub_group_reduce_min
@@ -143,6 +143,24 @@ void reduce_vec4(const __global float* x, const __global float* y, __global floa
 #else
 #define SUBGROUP_REDUCE sub_group_reduce_add
 #endif
+#define SUBGROUP_LOCAL_ID() get_sub_group_local_id()
+#define SUBGROUP_ID() get_sub_group_id()
+#elif USE_SUBGROUPS == 2
+// NVIDIA's OpenCL has no cl_khr_subgroups: a warp shuffle through inline PTX (NVIDIA only).
+inline float SUBGROUP_REDUCE(float value) {
+    for (int offset = 16; offset > 0; offset >>= 1) {
+        float other;
+        asm volatile("shfl.sync.down.b32 %0, %1, %2, 0x1f, 0xffffffff;"
+                     : "=f"(other) : "f"(value), "r"(offset));
+        value = COMBINE(value, other);
+    }
+    return value;
+}
+#define SUBGROUP_LOCAL_ID() (get_local_id(0) & 31)
+#define SUBGROUP_ID() (get_local_id(0) >> 5)
+#endif
+
+#if USE_SUBGROUPS
 // Grid-stride loop, subgroup reduction in registers, one local slot per subgroup, then the tree.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
 void reduce_subgroup(const __global float* x, const __global float* y, __global float* out,
@@ -158,36 +176,57 @@ void reduce_subgroup(const __global float* x, const __global float* y, __global 
     const int lid = get_local_id(0);
     scratch[lid] = IDENTITY;
     barrier(CLK_LOCAL_MEM_FENCE);
-    if (get_sub_group_local_id() == 0) scratch[get_sub_group_id()] = value;
+    if (SUBGROUP_LOCAL_ID() == 0) scratch[SUBGROUP_ID()] = value;
     barrier(CLK_LOCAL_MEM_FENCE);
     write_group_result(out, group_reduce(scratch, scratch[lid]));
 }
 #endif
 
-// Private memory only: float4 loads into four float4 accumulators, no local memory and no
-// barriers; every work-item writes its own partial (CPU devices run this as one tight loop).
+// Private memory only: VECTOR_WIDTH-wide loads (float4/8/16, aligned, no vload) into four vector
+// accumulators; no local memory and no barriers; every work-item writes its own partial. On a CPU
+// the widest vector matches the SIMD registers (float16 = AVX-512).
+#define VTYPE_(w) float##w
+#define VTYPE_W(w) VTYPE_(w)
+#define VTYPE VTYPE_W(VECTOR_WIDTH)
+#if OP == 3
+#define LOADV(i) (((const __global VTYPE*)x)[(i)] * ((const __global VTYPE*)y)[(i)])
+#else
+#define LOADV(i) (((const __global VTYPE*)x)[(i)])
+#endif
+
+inline float horizontal4(float4 v) { return COMBINE(COMBINE(v.x, v.y), COMBINE(v.z, v.w)); }
+#if VECTOR_WIDTH == 16
+inline float horizontal(float16 v) {
+    const float8 h = COMBINE(v.lo, v.hi);
+    return horizontal4(COMBINE(h.lo, h.hi));
+}
+#elif VECTOR_WIDTH == 8
+inline float horizontal(float8 v) { return horizontal4(COMBINE(v.lo, v.hi)); }
+#else
+inline float horizontal(float4 v) { return horizontal4(v); }
+#endif
+
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
 void reduce_private(const __global float* x, const __global float* y, __global float* partials,
-                    const unsigned int n4) {
+                    const unsigned int nv) {
     const size_t gid = get_global_id(0), stride = get_global_size(0);
-    float4 acc0 = (float4)(IDENTITY), acc1 = acc0, acc2 = acc0, acc3 = acc0;
+    VTYPE acc0 = (VTYPE)(IDENTITY), acc1 = acc0, acc2 = acc0, acc3 = acc0;
     int k = 0;
     for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
         const size_t i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
         const size_t i2 = ELEMENT(gid, k + 2, stride), i3 = ELEMENT(gid, k + 3, stride);
-        if (i3 < n4) {
-            acc0 = COMBINE(acc0, LOAD4(i0)); acc1 = COMBINE(acc1, LOAD4(i1));
-            acc2 = COMBINE(acc2, LOAD4(i2)); acc3 = COMBINE(acc3, LOAD4(i3));
+        if (i3 < nv) {
+            acc0 = COMBINE(acc0, LOADV(i0)); acc1 = COMBINE(acc1, LOADV(i1));
+            acc2 = COMBINE(acc2, LOADV(i2)); acc3 = COMBINE(acc3, LOADV(i3));
         } else {
-            if (i0 < n4) acc0 = COMBINE(acc0, LOAD4(i0));
-            if (i1 < n4) acc1 = COMBINE(acc1, LOAD4(i1));
-            if (i2 < n4) acc2 = COMBINE(acc2, LOAD4(i2));
+            if (i0 < nv) acc0 = COMBINE(acc0, LOADV(i0));
+            if (i1 < nv) acc1 = COMBINE(acc1, LOADV(i1));
+            if (i2 < nv) acc2 = COMBINE(acc2, LOADV(i2));
         }
     }
     for (; k < ITEMS_PER_THREAD; ++k) {
         const size_t i = ELEMENT(gid, k, stride);
-        if (i < n4) acc0 = COMBINE(acc0, LOAD4(i));
+        if (i < nv) acc0 = COMBINE(acc0, LOADV(i));
     }
-    const float4 acc = COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3));
-    partials[gid] = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    partials[gid] = horizontal(COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3)));
 }

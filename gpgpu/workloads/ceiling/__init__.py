@@ -20,11 +20,13 @@ MIB = 2**20
 FMA_ITERATIONS = 1024
 FMA_CHAINS = 8
 FMA_M, FMA_C = 0.999, 0.001  # a <- a * m + c converges to 1: stable in float32
-# Launch shapes swept per device: (local_size, items_per_thread as float4s, access)
+# Launch shapes swept per device: (local_size, items_per_thread as vectors, access, vector width)
 SHAPES = {
-    "gpu": [(256, 4, "strided"), (512, 8, "strided"), (1024, 16, "strided"), (256, 32, "strided")],
-    # one chunk per work-item suits PoCL and llvmpipe; Warp's single CPU thread prefers strided
-    "cpu": [(256, 256, "contiguous"), (256, 16, "strided")],
+    "gpu": [(256, 4, "strided", 4), (512, 8, "strided", 4), (1024, 16, "strided", 4),
+            (256, 32, "strided", 4)],
+    # one chunk per work-item suits PoCL and llvmpipe; Warp's single CPU thread prefers strided;
+    # float16 loads fill AVX-512 registers (APIs without them skip that shape with the reason)
+    "cpu": [(256, 256, "contiguous", 4), (256, 16, "strided", 4), (16, 64, "contiguous", 16)],
 }
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**10}
 
@@ -33,11 +35,14 @@ AXES = [
     Axis("local_size", "int", (256,), minimum=1, maximum=1024),
     Axis("items_per_thread", "int", (4,), minimum=1, maximum=65536),
     Axis("access", "str", ("strided",), choices=("strided", "contiguous")),
+    Axis("vector_width", "int", (4,), minimum=4, maximum=16, help="floats per load"),
 ]
 
 VARIANTS = [
-    Variant("read", "read-only float4 stream, four accumulators", ("local_size", "items_per_thread", "access")),
-    Variant("copy", "float4 read + write stream", ("local_size", "items_per_thread", "access")),
+    Variant("read", "read-only vector stream, four accumulators",
+            ("local_size", "items_per_thread", "access", "vector_width")),
+    Variant("copy", "vector read + write stream",
+            ("local_size", "items_per_thread", "access", "vector_width")),
     Variant("fma", "independent FMA chains in registers (n = threads)", ("local_size",)),
 ]
 
@@ -105,9 +110,10 @@ def cells_for(info: DeviceInfo, backend_limit: int | None = None) -> list[Cell]:
     nbytes, _ = working_set_bytes(info, backend_limit)
     n = nbytes // 4
     cells = []
-    for ls, ipt, access in SHAPES[info.kind]:
+    for ls, ipt, access, width in SHAPES[info.kind]:
         for variant in ("read", "copy"):
-            params = (("n", n), ("local_size", ls), ("items_per_thread", ipt), ("access", access))
+            params = (("n", n), ("local_size", ls), ("items_per_thread", ipt), ("access", access),
+                      ("vector_width", width))
             cells.append(Cell("ceiling", variant, info.slug, params))
     for ls in (256,) if info.kind == "cpu" else (128, 256):
         cells.append(Cell("ceiling", "fma", info.slug, (("n", FMA_THREADS[info.kind]), ("local_size", ls))))
@@ -119,9 +125,10 @@ WORKLOAD = Ceiling("ceiling", "device ceilings: read, copy, fma", AXES, problem_
 
 
 def stream_groups(cell: Cell) -> int:
-    """Work-groups of a read/copy launch: each work-item takes items_per_thread float4s."""
+    """Work-groups of a read/copy launch: each work-item takes items_per_thread vectors."""
     p = cell.p
-    return math.ceil(math.ceil(p["n"] // 4 / p["items_per_thread"]) / p["local_size"])
+    vectors = p["n"] // p.get("vector_width", 4)
+    return math.ceil(math.ceil(vectors / p["items_per_thread"]) / p["local_size"])
 
 
 def fma_groups(cell: Cell) -> int:
@@ -134,8 +141,18 @@ def defines(cell: Cell) -> dict[str, object]:
         "LOCAL_SIZE": p["local_size"],
         "ITEMS_PER_THREAD": p.get("items_per_thread", 1),
         "ACCESS_CONTIGUOUS": int(p.get("access") == "contiguous"),
+        "VECTOR_WIDTH": p.get("vector_width", 4),
         "FMA_ITERATIONS": FMA_ITERATIONS,
         "FMA_CHAINS": FMA_CHAINS,
         "FMA_M": f"{FMA_M}f",
         "FMA_C": f"{FMA_C}f",
     }
+
+
+def require_vector_width(cell: Cell, supported: tuple[int, ...], reason: str) -> None:
+    """The 16-wide CPU shape exists where the API has such vectors; elsewhere a skip."""
+    from gpgpu.errors import Skip
+
+    width = cell.p.get("vector_width", 4)
+    if cell.variant != "fma" and width not in supported:
+        raise Skip(f"vector_width={width}: {reason}")

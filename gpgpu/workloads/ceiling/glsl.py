@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, stream_groups
+from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups
 from gpgpu.workloads.reduce.geometry import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -24,6 +24,7 @@ def glsl_defines(cell: Cell) -> dict[str, object]:
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
+    require_vector_width(cell, (4,), "GLSL vectors have at most 4 components")
     p, info = cell.p, device.info
     ls = p["local_size"]
     require_local_size(ls, info.max_work_group_size, "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")

@@ -24,7 +24,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     if cell.variant == "fma":
         groups, count, args_n = fma_groups(cell), p["n"], np.uint32(p["n"])
     else:
-        groups, args_n = stream_groups(cell), np.uint32(p["n"] // 4)
+        groups, args_n = stream_groups(cell), np.uint32(p["n"] // p["vector_width"])
         count = p["n"] if cell.variant == "copy" else groups * ls
     out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)

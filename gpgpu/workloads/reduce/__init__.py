@@ -29,6 +29,8 @@ AXES = [
     Axis("items_per_thread", "int", (16,), minimum=1, maximum=65536),
     Axis("access", "str", ("strided",), choices=("strided", "contiguous"),
          help="strided: grid-stride (coalesced on GPUs); contiguous: one chunk per work-item"),
+    Axis("vector_width", "int", (4,), minimum=4, maximum=16,
+         help="floats per load in `private` (4, 8 or 16: float4/8/16 where the API has them)"),
     Axis("finish", "str", ("two-pass",), choices=("two-pass", "atomic"),
          help="combine work-group results by a second pass or one atomic per work-group"),
 ]
@@ -44,8 +46,9 @@ VARIANTS = [
             ("local_size", "items_per_thread")),
     Variant("vec4", "coarsened loop over float4 loads, then a work-group tree; two passes",
             ("local_size", "items_per_thread", "access")),
-    Variant("private", "float4 loads into private accumulators only (no local memory, no "
-            "barriers), one partial per work-item; two passes", ("local_size", "items_per_thread", "access")),
+    Variant("private", "vector loads into private accumulators only (no local memory, no "
+            "barriers), one partial per work-item; two passes",
+            ("local_size", "items_per_thread", "access", "vector_width")),
     Variant("library", "the library call: numpy, jnp, cupy (CUB), Warp's array_sum (CUB)",
             baseline=True),
 ]

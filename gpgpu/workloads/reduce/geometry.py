@@ -42,11 +42,11 @@ def plan(cell: Cell) -> Plan:
         groups = math.ceil(n / (2 * ls))
         return _two_pass(ls, groups, 1, 2, read)
     ipt = p["items_per_thread"]
-    elements = n // 4 if variant in ("vec4", "private") else n
+    elements = n // vector_width(cell) if variant in ("vec4", "private") else n
     if variant == "private":
         groups = math.ceil(math.ceil(elements / ipt) / ls)
-        # four float4 accumulators: each lane chain is ipt / 4 long; every work-item writes
-        pl = _two_pass(ls, groups * ls, ipt, math.ceil(ipt / 4) + 4, read)
+        # four vector accumulators: each lane chain is ipt / 4 long; every work-item writes
+        pl = _two_pass(ls, groups * ls, ipt, math.ceil(ipt / 4) + 4 + vector_width(cell), read)
         return Plan(ls, groups, ipt, pl.partials, pl.serial_chain, pl.own_traffic)
     groups = math.ceil(math.ceil(elements / ipt) / ls)
     per_thread_chain = ipt if variant == "vec4" else math.ceil(ipt / ACCUMULATORS) + ACCUMULATORS
@@ -61,6 +61,19 @@ def _two_pass(ls: int, groups: int, ipt: int, per_thread_chain: int, read: int) 
     second_chain = math.ceil(groups / ls)
     own = Traffic(read + 4 * groups * 2, 4)  # partials written by pass 1 and read by pass 2
     return Plan(ls, groups, ipt, groups, per_thread_chain + second_chain, own)
+
+
+def vector_width(cell: Cell) -> int:
+    """Floats per load: 4 for vec4, the vector_width axis for private, 1 otherwise."""
+    if cell.variant == "vec4":
+        return 4
+    return cell.p.get("vector_width", 1) if cell.variant == "private" else 1
+
+
+def require_vector_width(cell: Cell, supported: tuple[int, ...], reason: str) -> None:
+    width = cell.p.get("vector_width")
+    if cell.variant == "private" and width not in supported:
+        raise Skip(f"vector_width={width}: {reason}")
 
 
 def require_local_size(ls: int, limit: int | None, what: str) -> None:
@@ -78,4 +91,5 @@ def defines(cell: Cell, pl: Plan, use_subgroups: int = 0) -> dict[str, int]:
         "ACCESS_CONTIGUOUS": int(p.get("access") == "contiguous"),
         "FINISH_ATOMIC": int(p.get("finish") == "atomic"),
         "USE_SUBGROUPS": int(use_subgroups),
+        "VECTOR_WIDTH": vector_width(cell) if cell.variant == "private" else 4,
     }

@@ -8,7 +8,7 @@ import numpy as np
 from gpgpu import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
-from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size
+from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size, require_vector_width
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.comp"
@@ -29,6 +29,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     use_subgroups = cell.variant == "subgroup"
     if use_subgroups and not info.features.get("subgroups"):
         raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")
+    require_vector_width(cell, (4,), "GLSL vectors have at most 4 components")
     pl = plan(cell)
     ls = pl.local_size
     require_local_size(ls, info.max_work_group_size, "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")

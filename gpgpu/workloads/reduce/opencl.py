@@ -7,7 +7,14 @@ import numpy as np
 from gpgpu import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
-from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size
+from gpgpu.workloads.reduce.geometry import (
+    Plan,
+    defines,
+    plan,
+    require_local_size,
+    require_vector_width,
+    vector_width,
+)
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
@@ -20,6 +27,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     reason = info.host_memory.get(p["host_memory"])
     if reason:
         raise Skip(f"host_memory={p['host_memory']}: {reason}")
+    require_vector_width(cell, (4, 8, 16), "the kernel loads float4, float8 or float16")
     pl = plan(cell)
     use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0
     require_local_size(pl.local_size, info.max_work_group_size, "the device's max work-group size")
@@ -35,7 +43,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
     device.fill(partials, np.nan, max(pl.partials, 1))
 
-    elements = p["n"] // 4 if cell.variant in ("vec4", "private") else p["n"]
+    elements = p["n"] // vector_width(cell)
     target = partials if pl.partials else out
     args = (x.arg, y.arg, target, np.uint32(elements))
     finish = built.kernel("reduce_partials") if pl.partials else None

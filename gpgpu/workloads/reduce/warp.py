@@ -16,7 +16,7 @@ import numpy as np
 from gpgpu import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
-from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size
+from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size, require_vector_width
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 WARP_SIZE = 32
@@ -28,6 +28,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
     p, info = cell.p, device.info
     _check_device(cell, info)
+    # wider wp.types.vector loads are expressible but not written yet: an honest skip
+    require_vector_width(cell, (4,), "the Warp kernel is written for wp.vec4 loads only")
     pl = plan(cell)
     if cell.variant == "tree-local" and p["op"] in ("min", "max") and p["n"] < pl.local_size:
         raise Skip(f"tree-local min/max needs n >= local_size (n={p['n']}, local_size={pl.local_size})")
