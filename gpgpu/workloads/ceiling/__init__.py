@@ -26,7 +26,7 @@ SHAPES = {
             (256, 32, "strided", 4)],
     # one chunk per work-item suits PoCL and llvmpipe; Warp's single CPU thread prefers strided;
     # float16 loads fill AVX-512 registers (APIs without them skip that shape with the reason)
-    "cpu": [(256, 256, "contiguous", 4), (256, 16, "strided", 4), (16, 64, "contiguous", 16)],
+    "cpu": [(16, 1024, "contiguous", 4), (256, 16, "strided", 4), (16, 64, "contiguous", 16)],
 }
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**10}
 
