@@ -130,6 +130,10 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
     print()
     print(tables.cells_table(run, include_ceilings))
     print()
+    flip = tables.access_flip_table(run)
+    if flip.count("\n") > 1:  # more than the header: there are reduce sums with an access axis
+        print(flip)
+        print()
     print(tables.summary_line(run))
     return 0
 

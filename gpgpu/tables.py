@@ -84,3 +84,29 @@ def summary_line(run: dict[str, Any]) -> str:
         counts[c["status"]] = counts.get(c["status"], 0) + 1
     parts = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
     return f"run {run['id']} ({run['status']}) in {run['database']}: {parts}"
+
+
+def access_flip_table(run: dict[str, Any]) -> str:
+    """Per device, the fastest verified reduce sum at the largest n, and the fastest cell of the
+    other access pattern beside it (its rate as a fraction of the winner's): the CPU/GPU flip."""
+    cells = [c for c in with_fractions(run) if c["workload"] == "reduce" and c["status"] == "verified"
+             and c["params"].get("op") == "sum" and c.get("gbps") and "access" in c["params"]]
+    rows = []
+    for device in sorted({c["device"] for c in cells}):
+        mine = [c for c in cells if c["device"] == device]
+        n = max(c["params"]["n"] for c in mine)
+        mine = [c for c in mine if c["params"]["n"] == n]
+        best = max(mine, key=lambda c: c["gbps"])
+        other = [c for c in mine if c["params"]["access"] != best["params"]["access"]]
+        loser = max(other, key=lambda c: c["gbps"]) if other else None
+        rows.append([device, f"2^{n.bit_length() - 1}", _winner(best), f"{best['gbps']:.4g} GB/s",
+                     _pct(best.get("ceiling_fraction")), _winner(loser) if loser else "",
+                     f"{loser['gbps']:.4g} GB/s ({loser['gbps'] / best['gbps']:.0%} of winner)" if loser else ""])
+    return render(["device", "n", "fastest sum (variant, access)", "rate", "% ceiling",
+                   "fastest with the other access", "its rate"], rows)
+
+
+def _winner(cell: dict[str, Any]) -> str:
+    p = cell["params"]
+    shape = " ".join(f"{k}={p[k]}" for k in ("local_size", "items_per_thread", "vector_width") if k in p)
+    return f"{cell['variant']} {p['access']} ({shape})"
