@@ -151,7 +151,8 @@ class ProgressBar:
         width = 30
         filled = int(width * progress.done / max(progress.total, 1))
         status = progress.record.get("status", "?")
-        text = f"[{'#' * filled}{'.' * (width - filled)}] {progress.done}/{progress.total} {status:9s} {progress.cell.key()}"
+        bar = f"[{'#' * filled}{'.' * (width - filled)}]"
+        text = f"{bar} {progress.done}/{progress.total} {status:9s} {progress.cell.key()}"
         if self.tty:
             self.stream.write("\r" + text[:150].ljust(150))
         else:

@@ -7,8 +7,8 @@ import importlib.util
 from pathlib import Path
 
 import pytest
-
 from conftest import open_all, selected_backends
+
 from gpgpu import backends, kernelsrc
 from gpgpu.errors import KernelBuildError
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import kernel_device_slugs, open_all
+
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.measure import MeasureConfig, measure
 from gpgpu.workloads import ceiling, get

@@ -3,7 +3,6 @@ interrupts; every measured cell is kept."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import signal
 import sqlite3
@@ -66,8 +65,9 @@ def test_a_kernel_with_a_syntax_error_fails_its_cells_only(tmp_path):
 def test_a_hanging_kernel_times_out_and_the_run_goes_on(tmp_path):
     # pass 1 of the tree spins on a value it never sees: the worker is killed, a fresh one runs on
     spin = "    __local float scratch[LOCAL_SIZE];\n    const size_t base"
-    kernels = broken_kernels(tmp_path, lambda s: s.replace(
-        spin, "    __local float scratch[LOCAL_SIZE];\n    while (partials[0] != 12345.0f) partials[1] = 0.0f;\n    const size_t base", 1))
+    hang = ("    __local float scratch[LOCAL_SIZE];\n"
+            "    while (partials[0] != 12345.0f) partials[1] = 0.0f;\n    const size_t base")
+    kernels = broken_kernels(tmp_path, lambda s: s.replace(spin, hang, 1))
     db = tmp_path / "r.sqlite"
     result = gpgpu("run", "--quick", "--no-ceilings", "--backend", "opencl", "--variant", "tree-local",
                    "--variant", "coarsened", "--set", "op=sum", "--set", "n=2^12", "--set", "data=normal",

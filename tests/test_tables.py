@@ -10,7 +10,8 @@ def cell(device, variant, access, gbps, n=2**20):
 def test_flip_table_names_each_device_winner_and_the_other_access_pattern():
     run = {"devices": {}, "cells": [
         cell("opencl:pocl:cpu", "private", "contiguous", 20.0), cell("opencl:pocl:cpu", "vec4", "strided", 5.0),
-        cell("opencl:nvidia:h100", "vec4", "strided", 3000.0), cell("opencl:nvidia:h100", "private", "contiguous", 600.0),
+        cell("opencl:nvidia:h100", "vec4", "strided", 3000.0),
+        cell("opencl:nvidia:h100", "private", "contiguous", 600.0),
         cell("opencl:nvidia:h100", "vec4", "strided", 9999.0, n=2**10),  # only the largest n counts
     ]}
     text = access_flip_table(run)

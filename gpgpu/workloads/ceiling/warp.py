@@ -11,8 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu import occupancy
-from gpgpu.workloads.ceiling import (FMA_C, FMA_CHAINS, FMA_ITERATIONS, FMA_M, fma_groups, require_vector_width,
-                                     stream_groups)
+from gpgpu.workloads.ceiling import (
+    FMA_C,
+    FMA_CHAINS,
+    FMA_ITERATIONS,
+    FMA_M,
+    fma_groups,
+    require_vector_width,
+    stream_groups,
+)
 from gpgpu.workloads.reduce.geometry import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -21,6 +28,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Allocate, upload and poison; record the launch (nothing here is timed)."""
     require_vector_width(cell, (4,), "the Warp ceiling kernels load wp.vec4 only")
     import warp as wp
+
     from kernels.ceiling import ceiling_warp as kernels
 
     p, info = cell.p, device.info

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.baseline import as_result, require_copy
+from gpgpu.workloads.reduce.host import as_result, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_copy(cell, device)
+    require_host_memory(cell, device)
     cp, op = device.cupy, cell.p["op"]
     with cp.cuda.Device(device.index):
         x = cp.asarray(inputs["x"])

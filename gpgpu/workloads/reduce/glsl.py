@@ -8,7 +8,14 @@ import numpy as np
 from gpgpu import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
-from gpgpu.workloads.reduce.geometry import Plan, defines, plan, require_local_size, require_vector_width
+from gpgpu.workloads.reduce.geometry import (
+    Plan,
+    defines,
+    plan,
+    require_local_size,
+    require_vector_width,
+)
+from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.comp"
@@ -23,9 +30,7 @@ CAS_LOOP = "atomicCompSwap loop on the float's bits"
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     p, info = cell.p, device.info
-    reason = info.host_memory.get(p["host_memory"])
-    if reason:
-        raise Skip(f"host_memory={p['host_memory']}: {reason}")
+    require_host_memory(cell, device)
     use_subgroups = cell.variant == "subgroup"
     if use_subgroups and not info.features.get("subgroups"):
         raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")
@@ -62,21 +67,12 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     identity = IDENTITY[p["op"]]
     reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
 
-    def end_to_end() -> None:
-        x.upload()
-        if y is not x:
-            y.upload()
-        if reset:
-            reset()
-        run()
-        device.download(out, (1,), np.float32)
-
     report = device.kernel_report(pass1)
     return Launch(
         run=run,
         outputs=lambda: {"result": device.download(out, (1,), np.float32)},
         reset=reset,
-        end_to_end=end_to_end,
+        end_to_end=end_to_end(device, x, y, out, reset, run),
         own_traffic=pl.own_traffic,
         occupancy=occupancy.describe(info, pl.local_size, None, shared,
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.baseline import as_result, require_copy
+from gpgpu.workloads.reduce.host import as_result, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -15,7 +15,7 @@ def _function(op: str):
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_copy(cell, device)
+    require_host_memory(cell, device)
     op = cell.p["op"]
     fn = _function(op)
     args = [device.put(inputs["x"])] + ([device.put(inputs["y"])] if op == "dot" else [])

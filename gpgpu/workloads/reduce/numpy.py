@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.reduce.baseline import as_result, require_copy
+from gpgpu.workloads.reduce.host import as_result, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 CALLS = {"sum": np.sum, "min": np.min, "max": np.max}
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_copy(cell, device)
+    require_host_memory(cell, device)
     op, x = cell.p["op"], inputs["x"]
     y = inputs.get("y")
     box: dict = {}

@@ -15,6 +15,7 @@ from gpgpu.workloads.reduce.geometry import (
     require_vector_width,
     vector_width,
 )
+from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
@@ -24,9 +25,7 @@ PASS1 = {"atomic": "reduce_atomic", "tree-local": "reduce_tree", "coarsened": "r
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     p, info = cell.p, device.info
-    reason = info.host_memory.get(p["host_memory"])
-    if reason:
-        raise Skip(f"host_memory={p['host_memory']}: {reason}")
+    require_host_memory(cell, device)
     require_vector_width(cell, (4, 8, 16), "the kernel loads float4, float8 or float16")
     pl = plan(cell)
     use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0
@@ -58,20 +57,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     identity = IDENTITY[p["op"]]
     reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
 
-    def end_to_end():
-        x.upload()
-        if y is not x:
-            y.upload()
-        if reset:
-            reset()
-        run()
-        device.download(out, (1,), np.float32)
-
     return Launch(
         run=run,
         outputs=lambda: {"result": device.download(out, (1,), np.float32)},
         reset=reset,
-        end_to_end=end_to_end,
+        end_to_end=end_to_end(device, x, y, out, reset, run),
         own_traffic=pl.own_traffic,
         occupancy=occupancy.describe(info, pl.local_size, report.get("registers"),
                                      report["local_mem_bytes"], **_without(report, "registers")),

@@ -9,7 +9,7 @@ setup, so listing this module's variants works without Warp installed.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -17,6 +17,7 @@ from gpgpu import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size, require_vector_width
+from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 WARP_SIZE = 32
@@ -27,7 +28,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     from kernels.reduce import reduce_warp as kernels
 
     p, info = cell.p, device.info
-    _check_device(cell, info)
+    _check_device(cell, device)
     # wider wp.types.vector loads are expressible but not written yet: an honest skip
     require_vector_width(cell, (4,), "the Warp kernel is written for wp.vec4 loads only")
     pl = plan(cell)
@@ -55,7 +56,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         run=run,
         outputs=lambda: {"result": device.download(out, (1,), np.float32)},
         reset=reset,
-        end_to_end=_end_to_end(device, x, y, out, reset, run),
+        end_to_end=end_to_end(device, x, y, out, reset, run),
         own_traffic=pl.own_traffic,
         occupancy=occupancy.describe(info, pl.local_size, None, _shared_bytes(cell, pl, block_dim),
                                      block_dim=block_dim, shared_bytes_source="estimate"),
@@ -67,10 +68,10 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
 def setup_library(cell: Cell, device, inputs: dict) -> Launch:
     """wp.utils.array_sum / array_inner (CUB on CUDA, a serial loop on the CPU)."""
-    p, info = cell.p, device.info
+    p = cell.p
     if p["op"] in ("min", "max"):
         raise Skip("Warp's utils have no min/max reduction")
-    _check_host_memory(p["host_memory"], info)
+    require_host_memory(cell, device)
     import warp as wp
 
     x, y = _inputs(device, inputs, p["host_memory"])
@@ -84,24 +85,18 @@ def setup_library(cell: Cell, device, inputs: dict) -> Launch:
     return Launch(
         run=run,
         outputs=lambda: {"result": device.download(out, (1,), np.float32)},
-        end_to_end=_end_to_end(device, x, y, out, None, run),
+        end_to_end=end_to_end(device, x, y, out, None, run),
         own_traffic=Traffic(4 * p["n"] * vectors, 4),
         # The library's order is its own (serial on the CPU): bound it by a full-length chain.
         launch_shape={"serial_chain": p["n"]},
     )
 
 
-def _check_device(cell: Cell, info) -> None:
-    p = cell.p
-    _check_host_memory(p["host_memory"], info)
+def _check_device(cell: Cell, device) -> None:
+    p, info = cell.p, device.info
+    require_host_memory(cell, device)
     if info.kind != "cpu":
         require_local_size(p.get("local_size", 1), info.max_work_group_size, "Warp's CUDA block limit")
-
-
-def _check_host_memory(strategy: str, info) -> None:
-    reason = info.host_memory.get(strategy)
-    if reason:
-        raise Skip(f"host_memory={strategy}: {reason}")
 
 
 def _inputs(device, inputs: dict, strategy: str):
@@ -146,20 +141,6 @@ def _vec4_views(device, x, y) -> tuple[Any, Any]:
 
     x4 = device.view(x.arg, wp.vec4)
     return x4, (device.view(y.arg, wp.vec4) if y is not x else x4)
-
-
-def _end_to_end(device, x, y, out, reset: Callable[[], None] | None,
-                run: Callable[[], Any]) -> Callable[[], None]:
-    def end_to_end() -> None:
-        x.upload()
-        if y is not x:
-            y.upload()
-        if reset:
-            reset()
-        run()
-        device.download(out, (1,), np.float32)
-
-    return end_to_end
 
 
 def _group_chain(local_size: int, block_dim: int) -> int:
