@@ -25,7 +25,7 @@ def test_presets_load_and_expand(preset):
     m = matrix.load(matrix.preset(preset))
     cells = matrix.expand(m, ["opencl:a:b", "glsl:c:d", "warp:cpu", "numpy:cpu", "jax:cpu"], matrix.Selection())
     assert cells
-    variants = {c.variant for c in cells}
+    variants = {c.variant for c in cells if c.workload == "reduce"}
     assert {"tree-local", "coarsened", "library"} <= variants
     assert len({c.key() for c in cells}) == len(cells)
 
@@ -46,7 +46,7 @@ def test_matrix_file_errors_name_the_valid_keys(tmp_path):
     with pytest.raises(GpgpuError, match="not valid TOML"):
         matrix.load(bad)
     bad.write_text("[[blur2]]\n")
-    with pytest.raises(GpgpuError, match="unknown table \\[blur2\\]; valid: measure, reduce"):
+    with pytest.raises(GpgpuError, match="unknown table \\[blur2\\]; valid: measure, reduce, blur"):
         matrix.load(bad)
     bad.write_text("[[reduce]]\nn = ['2^40']\n")
     with pytest.raises(GpgpuError, match="out of range"):
@@ -54,7 +54,7 @@ def test_matrix_file_errors_name_the_valid_keys(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["run", "--workload", "reduse"], "unknown workload 'reduse'; valid: reduce"),
+    (["run", "--workload", "reduse"], "unknown workload 'reduse'; valid: reduce, blur"),
     (["run", "--variant", "warp-magic"], "unknown variant 'warp-magic'; valid: atomic"),
     (["run", "--backend", "cuda"], "unknown backend 'cuda'; valid: opencl, glsl, warp"),
     (["run", "--device", "opencl:amd"], "unknown device 'opencl:amd'; valid: "),

@@ -1,0 +1,52 @@
+"""Launch geometry and defines every blur implementation shares."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gpgpu.errors import Skip
+from gpgpu.workloads.blur import parse_group
+from gpgpu.workloads.spec import Cell
+
+WEIGHTS_MODE = {"constant": 0, "global": 1, "compile-time": 2}
+
+
+def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) -> tuple[int, int]:
+    gx, gy = parse_group(cell.p["group"])
+    if max_group is not None and gx * gy > max_group:
+        raise Skip(f"group={cell.p['group']} ({gx * gy} work-items) exceeds the device's "
+                   f"max work-group size ({max_group})")
+    if max_sizes and (gx > max_sizes[0] or gy > max_sizes[1]):
+        raise Skip(f"group={cell.p['group']} exceeds the per-dimension limits {max_sizes[:2]}")
+    return gx, gy
+
+
+def grid(cell: Cell, gx: int, gy: int) -> tuple[int, int]:
+    """Work-groups along x and y covering the image (edge groups are partly idle)."""
+    side = cell.p["size"]
+    return math.ceil(side / gx), math.ceil(side / gy)
+
+
+def local_tile_bytes(cell: Cell, gx: int, gy: int) -> int:
+    """Local memory the larger of the two separable-local tiles needs."""
+    r = cell.p["radius"]
+    return 4 * max(gy * (gx + 2 * r), (gy + 2 * r) * gx)
+
+
+def require_local_memory(cell: Cell, gx: int, gy: int, limit: int | None) -> int:
+    need = local_tile_bytes(cell, gx, gy)
+    if limit is not None and need > limit:
+        raise Skip(f"separable-local needs {need} bytes of local memory for group={cell.p['group']} "
+                   f"radius={cell.p['radius']}; the device has {limit}")
+    return need
+
+
+def defines(cell: Cell, weights: np.ndarray, gx: int, gy: int) -> dict[str, object]:
+    out: dict[str, object] = {"RADIUS": cell.p["radius"], "GROUP_X": gx, "GROUP_Y": gy,
+                              "WEIGHTS_MODE": WEIGHTS_MODE[cell.p["weights"]]}
+    if cell.p["weights"] == "compile-time":
+        # repr of a float32 round-trips exactly, so the compiled constants equal the buffer
+        out["WEIGHT_LIST"] = ",".join(f"{float(w)!r}f" for w in weights.astype(np.float32))
+    return out

@@ -1,0 +1,38 @@
+"""blur baseline: two float32 NumPy passes over an edge-padded image (vectorised shifts)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu.workloads.blur import serial_chain
+from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.spec import Cell, Launch
+
+
+def separable_float32(image: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    r = len(weights) // 2
+    h, w = image.shape
+    padded = np.pad(image, ((0, 0), (r, r)), mode="edge")
+    rows = np.zeros_like(image)
+    for k, wk in enumerate(weights):
+        rows += wk * padded[:, k:k + w]
+    padded = np.pad(rows, ((r, r), (0, 0)), mode="edge")
+    out = np.zeros_like(image)
+    for k, wk in enumerate(weights):
+        out += wk * padded[k:k + h, :]
+    return out
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    require_host_memory(cell, device)
+    image, weights = inputs["image"], inputs["weights"]
+    box: dict = {}
+
+    def run():
+        box["image"] = separable_float32(image, weights)
+
+    return Launch(run=run, outputs=lambda: {"image": box["image"]},
+                  launch_shape={"call": "numpy separable float32", "serial_chain": serial_chain(cell)})
+
+
+IMPLEMENTATIONS = {"library": setup}

@@ -1,0 +1,98 @@
+"""blur in OpenCL C (kernels/blur/blur.cl)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpgpu import occupancy
+from gpgpu.errors import Skip
+from gpgpu.workloads.blur import own_traffic, serial_chain
+from gpgpu.workloads.blur.geometry import defines, grid, group_shape, require_local_memory
+from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNEL_FILE = "blur/blur.cl"
+PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
+          "separable-local": ("blur_rows_local", "blur_columns_local"),
+          "image": ("blur_rows_image", "blur_columns_image")}
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    info, side = device.info, cell.p["size"]
+    require_host_memory(cell, device)
+    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
+    shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if cell.variant == "separable-local" else 0
+    if cell.variant == "image" and not info.features.get("images"):
+        raise Skip(f"{info.name} has no image support")
+    built = device.build(KERNEL_FILE, defines(cell, inputs["weights"], gx, gy))
+    kernels = [built.kernel(name) for name in PASSES[cell.variant]]
+    reports = [device.kernel_report(built, name) for name in PASSES[cell.variant]]
+    for report in reports:
+        if report["max_work_group_size"] < gx * gy:
+            raise Skip(f"group={cell.p['group']} exceeds this kernel's limit ({report['max_work_group_size']})")
+
+    if cell.variant == "image":
+        src = ImageInput(device, inputs["image"], cell.p["host_memory"])
+    else:
+        src = device.input_buffer(inputs["image"], cell.p["host_memory"])
+    weights = device.input_buffer(inputs["weights"], "copy")
+    out = device.empty((side, side), np.float32)
+    device.fill(out, np.nan, side * side)
+    middle = _intermediate(device, cell, side)
+    bx, by = grid(cell, gx, gy)
+    global_size, local_size, q = (bx * gx, by * gy), (gx, gy), device.queue
+    dims = (np.int32(side), np.int32(side))
+
+    def run():
+        if len(kernels) == 1:
+            return kernels[0](q, global_size, local_size, src.arg, out, weights.arg, *dims)
+        first = kernels[0](q, global_size, local_size, src.arg, middle, weights.arg, *dims)
+        return [first, kernels[1](q, global_size, local_size, middle, out, weights.arg, *dims)]
+
+    def end_to_end():
+        src.upload()
+        run()
+        device.download(out, (side, side), np.float32)
+
+    return Launch(
+        run=run,
+        outputs=lambda: {"image": device.download(out, (side, side), np.float32)},
+        end_to_end=end_to_end,
+        own_traffic=own_traffic(cell),
+        occupancy=occupancy.describe(info, gx * gy, reports[0].get("registers"), shared,
+                                     kernel=reports[0]["kernel"]),
+        launch_shape={"global_size": list(global_size), "local_size": list(local_size),
+                      "serial_chain": serial_chain(cell)},
+    )
+
+
+def _intermediate(device, cell: Cell, side: int):
+    """The row pass's output: a buffer, or an image the column pass samples."""
+    if cell.variant == "image":
+        cl = device.cl
+        fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
+        return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
+    return device.empty((side, side), np.float32) if cell.variant != "direct-2d" else None
+
+
+class ImageInput:
+    """The source image as an image2d_t, uploaded by enqueue_copy (the only host strategy an
+    image has here: host pointers and SVM do not back images)."""
+
+    def __init__(self, device, host: np.ndarray, strategy: str):
+        if strategy != "copy":
+            raise Skip(f"host_memory={strategy}: the image variant uploads into an image2d_t (copy only)")
+        cl = device.cl
+        self.device, self.host = device, np.ascontiguousarray(host)
+        fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
+        self.arg = cl.create_image(device.ctx, cl.mem_flags.READ_ONLY, fmt, shape=host.shape[::-1])
+        self.upload()
+        device.synchronize()
+
+    def upload(self) -> None:
+        cl = self.device.cl
+        cl.enqueue_copy(self.device.queue, self.arg, self.host, origin=(0, 0),
+                        region=self.host.shape[::-1], is_blocking=False)
+
+
+IMPLEMENTATIONS = {name: setup for name in PASSES}

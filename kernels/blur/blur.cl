@@ -1,0 +1,120 @@
+// Separable Gaussian blur, clamp-to-edge. Injected (-D): RADIUS, GROUP_X, GROUP_Y,
+// WEIGHTS_MODE (0 __constant, 1 __global, 2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only).
+// Images are row-major float32, width x height; indices are clamped, never read out of range.
+
+#define TAPS (2 * RADIUS + 1)
+
+#if WEIGHTS_MODE == 0
+#define WEIGHTS_PARAM __constant float* weights
+#define WEIGHT(k) weights[(k)]
+#elif WEIGHTS_MODE == 1
+#define WEIGHTS_PARAM const __global float* weights
+#define WEIGHT(k) weights[(k)]
+#else
+#define WEIGHTS_PARAM const __global float* unused_weights
+__constant float compiled_weights[TAPS] = {WEIGHT_LIST};
+#define WEIGHT(k) compiled_weights[(k)]
+#endif
+
+inline int clamp_index(int i, int n) { return clamp(i, 0, n - 1); }
+
+// direct-2d: every output reads (2r+1)^2 taps of the input, weights as an outer product.
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_direct(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+                 const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int j = 0; j < TAPS; ++j) {
+        const int yy = clamp_index(y + j - RADIUS, height);
+        float row = 0.0f;
+        for (int i = 0; i < TAPS; ++i)
+            row += WEIGHT(i) * src[yy * width + clamp_index(x + i - RADIUS, width)];
+        total += WEIGHT(j) * row;
+    }
+    dst[y * width + x] = total;
+}
+
+// separable-global: row pass, then column pass, each straight from global memory.
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_rows(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+               const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int i = 0; i < TAPS; ++i)
+        total += WEIGHT(i) * src[y * width + clamp_index(x + i - RADIUS, width)];
+    dst[y * width + x] = total;
+}
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_columns(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+                  const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int j = 0; j < TAPS; ++j)
+        total += WEIGHT(j) * src[clamp_index(y + j - RADIUS, height) * width + x];
+    dst[y * width + x] = total;
+}
+
+// separable-local: each pass stages a tile plus its apron (clamped) in local memory first.
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_rows_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+                     const int width, const int height) {
+    __local float tile[GROUP_Y][GROUP_X + 2 * RADIUS];
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int x0 = get_group_id(0) * GROUP_X - RADIUS;
+    const int y = min((int)get_global_id(1), height - 1);
+    for (int i = lx; i < GROUP_X + 2 * RADIUS; i += GROUP_X)
+        tile[ly][i] = src[y * width + clamp_index(x0 + i, width)];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = get_global_id(0);
+    if (x >= width || get_global_id(1) >= (size_t)height) return;
+    float total = 0.0f;
+    for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[ly][lx + i];
+    dst[y * width + x] = total;
+}
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_columns_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+                        const int width, const int height) {
+    __local float tile[GROUP_Y + 2 * RADIUS][GROUP_X];
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int y0 = get_group_id(1) * GROUP_Y - RADIUS;
+    const int x = min((int)get_global_id(0), width - 1);
+    for (int j = ly; j < GROUP_Y + 2 * RADIUS; j += GROUP_Y)
+        tile[j][lx] = src[clamp_index(y0 + j, height) * width + x];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int y = get_global_id(1);
+    if (get_global_id(0) >= (size_t)width || y >= height) return;
+    float total = 0.0f;
+    for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * tile[ly + j][lx];
+    dst[y * width + x] = total;
+}
+
+// image: both passes sample through the texture unit, clamp-to-edge, nearest, pixel coordinates.
+__constant sampler_t clamp_nearest = CLK_NORMALIZED_COORDS_FALSE | CLK_ADDRESS_CLAMP_TO_EDGE |
+                                     CLK_FILTER_NEAREST;
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_rows_image(__read_only image2d_t src, __write_only image2d_t dst, WEIGHTS_PARAM,
+                     const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int i = 0; i < TAPS; ++i)
+        total += WEIGHT(i) * read_imagef(src, clamp_nearest, (int2)(x + i - RADIUS, y)).x;
+    write_imagef(dst, (int2)(x, y), (float4)(total, 0.0f, 0.0f, 1.0f));
+}
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_columns_image(__read_only image2d_t src, __global float* dst, WEIGHTS_PARAM,
+                        const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int j = 0; j < TAPS; ++j)
+        total += WEIGHT(j) * read_imagef(src, clamp_nearest, (int2)(x, y + j - RADIUS)).x;
+    dst[y * width + x] = total;
+}
