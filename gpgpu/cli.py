@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--ceilings", action="store_true", help="also list every ceiling cell")
     show.add_argument("--json", action="store_true")
     show.set_defaults(func=cmd_show)
+
+    blur = sub.add_parser("blur", help="blur a real image (any format OpenImageIO reads)")
+    blur.add_argument("input")
+    blur.add_argument("output")
+    blur.add_argument("--sigma", type=float, required=True, help="radius = ceil(3 sigma), at most 32")
+    blur.add_argument("--backend", default="opencl")
+    blur.add_argument("--variant", default="separable-local")
+    blur.add_argument("--device", default=None, help="device slug (default: the backend's first)")
+    blur.set_defaults(func=cmd_blur)
     return parser
 
 
@@ -118,6 +127,23 @@ def _resume_id(text: str, db: str) -> int:
 def cmd_show(args, argv) -> int:
     run = results.load(results.parse_run_ref(args.run, default_db(args)))
     return _print_run(run, args.json, args.ceilings)
+
+
+def cmd_blur(args, argv) -> int:
+    from gpgpu import blur_image, imageio
+
+    picture = imageio.read(args.input)
+    device = blur_image.open_device(args.backend, args.device)
+    pixels, checks = blur_image.blur_picture(picture.pixels, args.sigma, device, args.variant)
+    imageio.write(args.output, imageio.Picture(pixels, picture.channel_names, picture.format,
+                                               picture.alpha_channel))
+    worst = max(checks, key=lambda c: c.max_abs_err / c.tolerance)
+    verdict = "verified" if all(c.max_abs_err <= c.tolerance for c in checks) else "FAILED"
+    h, w, channels = picture.pixels.shape
+    print(f"{args.output}: {w}x{h}x{channels} {picture.format}, sigma {args.sigma}, "
+          f"{args.variant} on {device.info.slug}: {verdict} against NumPy float64 "
+          f"(max abs err {worst.max_abs_err:.3g}, tolerance {worst.tolerance:.3g})")
+    return 0 if verdict == "verified" else 1
 
 
 def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> int:

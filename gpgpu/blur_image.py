@@ -1,0 +1,85 @@
+"""`gpgpu blur IN OUT --sigma S`: blur a real image on a chosen backend, variant and device, and
+check every channel against the float64 NumPy reference."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpgpu import backends, workloads
+from gpgpu.errors import BadInput, GpgpuError
+from gpgpu.workloads.blur import separable_reference
+from gpgpu.workloads.spec import Cell
+
+MAX_RADIUS = 32
+
+
+@dataclass
+class ChannelResult:
+    name: str
+    max_abs_err: float
+    tolerance: float
+
+
+def weights_for(sigma: float) -> tuple[int, np.ndarray]:
+    """radius = ceil(3 sigma) (at most 32), Gaussian weights normalised in float64."""
+    if not sigma > 0:
+        raise GpgpuError(f"--sigma must be positive, got {sigma}")
+    radius = math.ceil(3 * sigma)
+    if radius > MAX_RADIUS:
+        raise GpgpuError(f"--sigma {sigma} needs radius {radius}; valid: sigma <= {MAX_RADIUS / 3:.2f}")
+    k = np.arange(-radius, radius + 1, dtype=np.float64)
+    w = np.exp(-0.5 * (k / sigma) ** 2)
+    return radius, w / w.sum()
+
+
+def open_device(backend: str, device_slug: str | None):
+    reason = backends.availability(backend)
+    if reason:
+        raise GpgpuError(f"backend {backend} is unavailable: {reason}")
+    devices = backends.module(backend).open_devices()
+    if device_slug is None:
+        return devices[0]
+    for device in devices:
+        if device.info.slug == device_slug:
+            return device
+    raise BadInput("device", device_slug, [d.info.slug for d in devices])
+
+
+def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, variant: str):
+    """One float32 channel through the workload's implementation. The image is padded to a square
+    by edge replication, which leaves a clamp-to-edge blur of the original pixels unchanged."""
+    h, w = channel.shape
+    side = max(h, w)
+    square = np.pad(channel, ((0, side - h), (0, side - w)), mode="edge")
+    spec = workloads.get("blur")
+    params = {"size": side, "radius": radius, "data": "normal", "host_memory": "copy",
+              "group": "16x16", "weights": "constant"}
+    names = spec.variant_axes(variant)
+    cell = Cell("blur", variant, device.info.slug, tuple((a, params[a]) for a in names))
+    inputs = {"image": np.ascontiguousarray(square, np.float32), "weights": weights.astype(np.float32),
+              "weights64": weights}
+    launch = spec.setup_for(variant, device.info.backend)(cell, device, inputs)
+    launch.run()
+    device.synchronize()
+    return launch.outputs()["image"][:h, :w], cell, inputs, launch.launch_shape
+
+
+def blur_picture(pixels: np.ndarray, sigma: float, device, variant: str):
+    """Every channel blurred and checked; returns the blurred pixels and per-channel errors."""
+    radius, weights = weights_for(sigma)
+    spec = workloads.get("blur")
+    spec.variant(variant)
+    out = np.empty_like(pixels)
+    checks = []
+    for c in range(pixels.shape[2]):
+        blurred, cell, inputs, shape = blur_channel(pixels[:, :, c], weights, radius, device, variant)
+        want = separable_reference(pixels[:, :, c], weights)
+        err = float(np.max(np.abs(blurred.astype(np.float64) - want)))
+        taps = shape.get("serial_chain", 2 * (2 * radius + 1))
+        tol = (taps + 4) * 2.0**-24 * float(np.abs(pixels[:, :, c]).max() or 1.0)
+        checks.append(ChannelResult(str(c), err, tol))
+        out[:, :, c] = blurred
+    return out, checks
