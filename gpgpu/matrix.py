@@ -6,6 +6,7 @@ timeout_s, end_to_end_budget_s) and, per workload, a list of sweeps:
     [[reduce]]
     variants = ["tree-local", "coarsened"]   # default: every variant
     backends = ["opencl"]                     # default: every backend
+    skip = "why"                              # optional: record these cells as skipped, with why
     n = ["2^12", "2^16"]                      # any axis of the workload; unnamed axes keep defaults
     access = ["strided", "contiguous"]
 
@@ -25,7 +26,7 @@ from gpgpu.errors import BadInput, GpgpuError
 from gpgpu.workloads.spec import Cell
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "benchmarks"
-SWEEP_KEYS = ("variants", "backends")
+SWEEP_KEYS = ("variants", "backends", "skip")
 MEASURE_KEYS = ("budget_s", "min_samples", "max_samples", "noise_target", "warmup", "timeout_s",
                 "end_to_end_budget_s")
 
@@ -169,6 +170,20 @@ def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) ->
         else:
             values.append(axis.parse_many(raw if isinstance(raw, list) else [raw]))
     return [dict(zip(names, combo)) for combo in itertools.product(*values)]
+
+
+def sweep_skips(matrix: Matrix, device_slugs: list[str], selection: Selection) -> dict[str, str]:
+    """Cells of sweeps that carry `skip = "reason"`: the preset names them and says why not."""
+    skips: dict[str, str] = {}
+    for name, sweeps in matrix.sweeps.items():
+        if selection.workloads and name not in selection.workloads:
+            continue
+        spec = workloads.get(name)
+        for sweep in sweeps:
+            if "skip" in sweep:
+                for cell in _expand_sweep(spec, sweep, device_slugs, selection):
+                    skips[cell.key()] = str(sweep["skip"])
+    return skips
 
 
 def planned_skips(cells: list[Cell], ignored_axes: dict[str, dict[str, str]]) -> dict[str, str]:

@@ -11,7 +11,7 @@ from typing import Any, Callable
 from gpgpu import backends, provenance, workloads
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.errors import GpgpuError
-from gpgpu.matrix import Matrix, Selection, expand, planned_skips
+from gpgpu.matrix import Matrix, Selection, expand, planned_skips, sweep_skips
 from gpgpu.results import Results
 from gpgpu.workloads import ceiling
 from gpgpu.workloads.spec import Cell
@@ -173,6 +173,7 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
         todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in per_device.items()}
         skips = planned_skips([c for cells in todo.values() for c in cells],
                               {d["slug"]: d.get("ignored_axes", {}) for d in devices})
+        skips.update(sweep_skips(matrix, list(per_device), selection))
         total = sum(len(c) for c in todo.values())
         status = "interrupted"
         try:

@@ -40,7 +40,7 @@ def test_set_override_replaces_an_axis_everywhere():
 def test_matrix_file_errors_name_the_valid_keys(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[[reduce]]\nflavour = ['x']\n")
-    with pytest.raises(GpgpuError, match="unknown key 'flavour'; valid: variants, backends, n"):
+    with pytest.raises(GpgpuError, match="unknown key .flavour.; valid: variants, backends, skip, n"):
         matrix.load(bad)
     bad.write_text("[[reduce]\n")
     with pytest.raises(GpgpuError, match="not valid TOML"):
@@ -101,3 +101,10 @@ def test_ignored_axes_run_the_first_value_and_skip_the_rest():
     skipped = [c for c in cells if c.key() in skips]
     assert [(c.device, c.p["local_size"]) for c in skipped] == [("warp:cpu", 128)]
     assert skips[skipped[0].key()] == "one thread"
+
+
+def test_sweeps_can_record_their_cells_as_skipped_with_a_reason():
+    m = matrix.load(matrix.preset("cpu"))
+    skips = matrix.sweep_skips(m, ["opencl:a:b"], matrix.Selection())
+    assert skips and all("above radius 8" in why for why in skips.values())
+    assert all("blur/direct-2d" in key and "radius=16" in key for key in skips)

@@ -8,9 +8,10 @@ from types import ModuleType
 from gpgpu.errors import BadInput
 
 # Kernel languages first, then the baselines they are compared with.
-BACKENDS = ("opencl", "glsl", "warp", "jax", "numpy", "cupy")
+BACKENDS = ("opencl", "glsl", "warp", "jax", "numpy", "cupy", "opencv", "scipy")
 KERNEL_BACKENDS = ("opencl", "glsl", "warp")
-EXTRA_FOR = {"opencl": "opencl", "glsl": "glsl", "warp": "warp", "jax": "jax", "numpy": "", "cupy": ""}
+EXTRA_FOR = {"opencl": "opencl", "glsl": "glsl", "warp": "warp", "jax": "jax", "numpy": "", "cupy": "",
+             "opencv": "peers", "scipy": "peers"}
 
 
 def module(name: str) -> ModuleType:

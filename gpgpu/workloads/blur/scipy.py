@@ -1,0 +1,33 @@
+"""blur peer: scipy.ndimage.gaussian_filter (sigma r/3, radius r, mode='nearest'); the integer
+case goes through correlate1d twice with the kernels' integer weights."""
+
+from __future__ import annotations
+
+from gpgpu.workloads.blur import serial_chain
+from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.spec import Cell, Launch
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    require_host_memory(cell, device)
+    from scipy import ndimage
+
+    r, image, weights = cell.p["radius"], inputs["image"], inputs["weights"]
+    box: dict = {}
+    if cell.p["data"] == "integer":
+        call = "scipy.ndimage.correlate1d x2"
+
+        def run():
+            rows = ndimage.correlate1d(image, weights, axis=1, mode="nearest")
+            box["image"] = ndimage.correlate1d(rows, weights, axis=0, mode="nearest")
+    else:
+        call = "scipy.ndimage.gaussian_filter"
+
+        def run():
+            box["image"] = ndimage.gaussian_filter(image, r / 3.0, mode="nearest", radius=r)
+
+    return Launch(run=run, outputs=lambda: {"image": box["image"]},
+                  launch_shape={"call": call, "serial_chain": serial_chain(cell)})
+
+
+IMPLEMENTATIONS = {"library": setup}
