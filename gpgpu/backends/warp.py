@@ -164,8 +164,8 @@ class WarpDevice(Device):
                       "subgroups": False, "cpu_block_dim": self.effective_block_dim(256)},
             host_memory=dict(CPU_HOST_MEMORY),
             timer=CPU_TIMER,
-            ignored_axes={"local_size": "warp:cpu runs a kernel on one thread: local_size has no "
-                                        "meaning there (the first value swept runs)"},
+            ignored_axes={axis: f"warp:cpu runs a kernel on one thread: {axis} has no meaning there "
+                                "(the first value swept runs)" for axis in ("local_size", "group")},
         )
 
     def effective_block_dim(self, requested: int) -> int:
