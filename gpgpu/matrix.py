@@ -173,17 +173,21 @@ def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) ->
 
 
 def sweep_skips(matrix: Matrix, device_slugs: list[str], selection: Selection) -> dict[str, str]:
-    """Cells of sweeps that carry `skip = "reason"`: the preset names them and says why not."""
+    """Cells of sweeps that carry `skip = "reason"`: the preset names them and says why not.
+    A cell that another sweep asks for (say after a --set override) is measured, not skipped."""
     skips: dict[str, str] = {}
+    wanted: set[str] = set()
     for name, sweeps in matrix.sweeps.items():
         if selection.workloads and name not in selection.workloads:
             continue
         spec = workloads.get(name)
         for sweep in sweeps:
+            keys = [c.key() for c in _expand_sweep(spec, sweep, device_slugs, selection)]
             if "skip" in sweep:
-                for cell in _expand_sweep(spec, sweep, device_slugs, selection):
-                    skips[cell.key()] = str(sweep["skip"])
-    return skips
+                skips.update((key, str(sweep["skip"])) for key in keys)
+            else:
+                wanted.update(keys)
+    return {key: why for key, why in skips.items() if key not in wanted}
 
 
 def planned_skips(cells: list[Cell], ignored_axes: dict[str, dict[str, str]]) -> dict[str, str]:

@@ -108,3 +108,9 @@ def test_sweeps_can_record_their_cells_as_skipped_with_a_reason():
     skips = matrix.sweep_skips(m, ["opencl:a:b"], matrix.Selection())
     assert skips and all("above radius 8" in why for why in skips.values())
     assert all("blur/direct-2d" in key and "radius=16" in key for key in skips)
+
+
+def test_a_cell_another_sweep_measures_is_not_skipped():
+    m = matrix.load(matrix.preset("cpu"))
+    forced = matrix.Selection(overrides={"radius": ["8"]})  # the skip sweep's radius 16 becomes 8
+    assert not matrix.sweep_skips(m, ["opencl:a:b"], forced)
