@@ -80,6 +80,27 @@ def test_a_hanging_kernel_times_out_and_the_run_goes_on(tmp_path):
 
 
 @needs_opencl
+def test_a_crashing_kernel_marks_its_cell_and_a_fresh_worker_goes_on(tmp_path):
+    # pass 1 of the tree writes through a null pointer: PoCL runs kernels in the worker's own
+    # threads, so the worker process dies with SIGSEGV mid-cell
+    start = "    __local float scratch[LOCAL_SIZE];\n    const size_t base"
+    crash = ("    __local float scratch[LOCAL_SIZE];\n"
+             "    if (n != 7u) ((__global volatile float*)0)[get_global_id(0)] = 1.0f;\n    const size_t base")
+    kernels = broken_kernels(tmp_path, lambda s: s.replace(start, crash, 1))
+    db = tmp_path / "r.sqlite"
+    result = gpgpu("run", "--quick", "--no-ceilings", "--backend", "opencl", "--variant", "tree-local",
+                   "--variant", "coarsened", "--set", "op=sum", "--set", "n=2^12", "--set", "data=normal",
+                   "--set", "host_memory=copy", "--set", "access=strided", "--workload", "reduce",
+                   "--db", str(db), "--kernel-dir", str(kernels))
+    assert result.returncode == 0, result.stderr
+    got = statuses(db)
+    assert got["opencl/tree-local"] == ["crashed"]
+    assert "verified" in got["opencl/coarsened"]
+    reason = sqlite3.connect(db).execute("SELECT reason FROM cells WHERE status='crashed'").fetchone()[0]
+    assert "worker process died" in reason
+
+
+@needs_opencl
 def test_oversize_local_size_is_skipped_with_the_limit(tmp_path):
     db = tmp_path / "r.sqlite"
     result = gpgpu("run", "--quick", "--no-ceilings", "--backend", "opencl", "--variant", "tree-local",
