@@ -156,6 +156,10 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
     print()
     print(tables.cells_table(run, include_ceilings))
     print()
+    blur = tables.pivot_tables(run, "blur", "variant", "radius")
+    if blur:
+        print(blur)
+        print()
     flip = tables.access_flip_table(run)
     if flip.count("\n") > 1:  # more than the header: there are reduce sums with an access axis
         print(flip)

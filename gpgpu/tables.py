@@ -110,3 +110,30 @@ def _winner(cell: dict[str, Any]) -> str:
     p = cell["params"]
     shape = " ".join(f"{k}={p[k]}" for k in ("local_size", "items_per_thread", "vector_width") if k in p)
     return f"{cell['variant']} {p['access']} ({shape})"
+
+
+def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis: str) -> str:
+    """Per device, the best verified GB/s of each (row, column) pair over every other axis: for
+    blur, variant x radius answers "which memory space wins where"."""
+    cells = [c for c in with_fractions(run) if c["workload"] == workload and c["status"] == "verified"
+             and c.get("gbps") and column_axis in c["params"]]
+    blocks = []
+    for device in sorted({c["device"] for c in cells}):
+        mine = [c for c in cells if c["device"] == device]
+        columns = sorted({c["params"][column_axis] for c in mine})
+        best: dict[tuple, dict] = {}
+        for c in mine:
+            key = (_row_value(c, row_axis), c["params"][column_axis])
+            if key not in best or c["gbps"] > best[key]["gbps"]:
+                best[key] = c
+        rows = []
+        for row in sorted({k[0] for k in best}):
+            rows.append([row, *(f"{best[(row, col)]['gbps']:.3g}" if (row, col) in best else ""
+                                for col in columns)])
+        title = f"{device}: {workload} GB/s (best over other axes), {row_axis} x {column_axis}"
+        blocks.append(title + "\n" + render([row_axis, *(f"{column_axis}={v}" for v in columns)], rows))
+    return "\n\n".join(blocks)
+
+
+def _row_value(cell: dict[str, Any], axis: str) -> str:
+    return cell["variant"] if axis == "variant" else str(cell["params"].get(axis))

@@ -27,3 +27,19 @@ def test_cells_table_shows_failures_with_reasons():
               "reason": "verification failed before timing: got nan"}
     text = cells_table({"devices": {}, "cells": [failed]})
     assert "failed: verification failed before timing: got nan" in text
+
+
+def test_blur_pivot_is_variant_by_radius_per_device():
+    from gpgpu.tables import pivot_tables
+
+    def blur(variant, radius, gbps, group="16x16"):
+        return {"workload": "blur", "variant": variant, "device": "opencl:x:y", "status": "verified",
+                "reason": "", "params": {"size": 256, "radius": radius, "group": group}, "gbps": gbps,
+                "traffic_kind": "copy"}
+
+    run = {"devices": {}, "cells": [blur("separable-local", 8, 2.0), blur("separable-local", 8, 3.0, "32x8"),
+                                    blur("direct-2d", 1, 1.5), blur("separable-local", 1, 4.0)]}
+    text = pivot_tables(run, "blur", "variant", "radius")
+    assert "opencl:x:y: blur GB/s" in text and "radius=1" in text and "radius=8" in text
+    local = next(line for line in text.splitlines() if line.startswith("separable-local"))
+    assert local.split()[1:] == ["4", "3"]  # the best group wins each column
