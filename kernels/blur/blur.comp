@@ -61,8 +61,11 @@ void main() {
     const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
     if (x >= width || y >= height) return;
     float total = 0.0;
-    for (int i = 0; i < TAPS; ++i)
-        total += WEIGHT(i) * src[y * width + clamp_index(x + i - RADIUS, width)];
+    if (x >= RADIUS && x + RADIUS < width) {  // interior: unclamped, as blur.cl (CPUs vectorise it)
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * src[y * width + x + i - RADIUS];
+    } else {
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * src[y * width + clamp_index(x + i - RADIUS, width)];
+    }
     dst[y * width + x] = total;
 }
 
@@ -71,8 +74,11 @@ void main() {
     const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
     if (x >= width || y >= height) return;
     float total = 0.0;
-    for (int j = 0; j < TAPS; ++j)
-        total += WEIGHT(j) * src[clamp_index(y + j - RADIUS, height) * width + x];
+    if (y >= RADIUS && y + RADIUS < height) {  // interior: the same taps, same order, unclamped
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[(y + j - RADIUS) * width + x];
+    } else {
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[clamp_index(y + j - RADIUS, height) * width + x];
+    }
     dst[y * width + x] = total;
 }
 

@@ -98,8 +98,12 @@ def simt_kernels(radius: int, mode: str, baked: Baked | None = None) -> dict[str
         if x >= width or y >= height:
             return
         total = wp.float32(0.0)
-        for i in range(taps):
-            total += weight(weights, i) * src[y, wp.clamp(x + i - radius, 0, width - 1)]
+        if x >= radius and x + radius < width:  # interior: unclamped, as blur.cl
+            for i in range(taps):
+                total += weight(weights, i) * src[y, x + i - radius]
+        else:
+            for i in range(taps):
+                total += weight(weights, i) * src[y, wp.clamp(x + i - radius, 0, width - 1)]
         dst[y, x] = total
 
     @wp.kernel(module=name, enable_backward=False)
@@ -109,8 +113,12 @@ def simt_kernels(radius: int, mode: str, baked: Baked | None = None) -> dict[str
         if x >= width or y >= height:
             return
         total = wp.float32(0.0)
-        for j in range(taps):
-            total += weight(weights, j) * src[wp.clamp(y + j - radius, 0, height - 1), x]
+        if y >= radius and y + radius < height:  # interior: the same taps, same order, unclamped
+            for j in range(taps):
+                total += weight(weights, j) * src[y + j - radius, x]
+        else:
+            for j in range(taps):
+                total += weight(weights, j) * src[wp.clamp(y + j - radius, 0, height - 1), x]
         dst[y, x] = total
 
     # image: the texture clamps (address mode CLAMP) and point-samples (CLOSEST) at pixel
