@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Iterable
 
 from gpgpu.errors import BadInput, GpgpuError
@@ -12,7 +13,8 @@ from gpgpu.errors import BadInput, GpgpuError
 class Axis:
     """One swept parameter.
 
-    kind: "int" (plain integers), "pow2" (integers written and shown as 2^k) or "str" (a choice).
+    kind: "int" (plain integers), "pow2" (integers written and shown as 2^k), "str" (a choice)
+    or "file" (a path to an existing file, or one of `choices`, e.g. "random").
     `choices` bounds a str axis; `minimum`/`maximum` bound an int axis; `default` is used when a
     matrix does not name the axis.
     """
@@ -27,10 +29,13 @@ class Axis:
 
     def parse(self, raw: object) -> int | str:
         """One value from a matrix file or `--set`; raises BadInput naming what is valid."""
-        if self.kind == "str":
+        if self.kind in ("str", "file"):
             value = str(raw).strip()
+            if self.kind == "file" and (value in self.choices or Path(value).is_file()):
+                return value
             if value not in self.choices:
-                raise BadInput(f"value for axis {self.name}:", value, list(self.choices))
+                valid = list(self.choices) + (["a path to an image file"] if self.kind == "file" else [])
+                raise BadInput(f"value for axis {self.name}:", value, valid)
             return value
         value = _parse_int(self.name, raw)
         if self.kind == "pow2" and value & (value - 1):
@@ -45,7 +50,7 @@ class Axis:
         return tuple(self.parse(r) for r in raws)
 
     def valid_text(self) -> str:
-        if self.kind == "str":
+        if self.kind in ("str", "file"):
             return ", ".join(self.choices)
         low = format_value(self, self.minimum) if self.minimum is not None else "-inf"
         high = format_value(self, self.maximum) if self.maximum is not None else "inf"

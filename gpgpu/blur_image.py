@@ -55,7 +55,7 @@ def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, 
     side = max(h, w)
     square = np.pad(channel, ((0, side - h), (0, side - w)), mode="edge")
     spec = workloads.get("blur")
-    params = {"size": side, "radius": radius, "data": "normal", "host_memory": "copy",
+    params = {"size": side, "radius": radius, "data": "normal", "input": "random", "host_memory": "copy",
               "group": "16x16", "weights": "constant"}
     names = spec.variant_axes(variant)
     cell = Cell("blur", variant, device.info.slug, tuple((a, params[a]) for a in names))

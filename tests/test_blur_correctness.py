@@ -28,7 +28,8 @@ def cases():
                 for data in ("normal", "integer"):
                     for weights in (("constant", "global", "compile-time") if kernel else (None,)):
                         for group in (("16x16", "32x8") if kernel else (None,)):
-                            params = {"size": 64, "radius": radius, "data": data, "host_memory": "copy",
+                            params = {"size": 64, "radius": radius, "data": data, "input": "random",
+                                      "host_memory": "copy",
                                       "group": group, "weights": weights}
                             yield pytest.param(slug, variant, params,
                                                id=f"{slug}-{variant}-r{radius}-{data}-{weights}-{group}")
@@ -67,7 +68,7 @@ def test_reference_is_clamp_to_edge_and_normalised():
 
 def test_a_border_bug_fails_the_check():
     cell = Cell("blur", "separable-global", "x:y", (("size", 64), ("radius", 4), ("data", "normal"),
-                                                    ("host_memory", "copy"), ("group", "16x16"),
+                                                    ("input", "random"), ("host_memory", "copy"), ("group", "16x16"),
                                                     ("weights", "global")))
     inputs = BLUR.make_inputs(cell.p, np.random.default_rng(2))
     ref = BLUR.reference(cell.p, inputs)

@@ -87,3 +87,26 @@ def test_sigma_limits():
         blur_image.weights_for(0)
     radius, w = blur_image.weights_for(2.0)
     assert radius == 6 and abs(w.sum() - 1) < 1e-15
+
+
+def test_gpgpu_run_takes_an_image_as_the_input_of_blur_cells(astronaut_png, tmp_path):
+    db = tmp_path / "r.sqlite"
+    result = subprocess.run([sys.executable, "-m", "gpgpu", "run", "--quick", "--no-ceilings", "--workload", "blur",
+                             "--backend", "opencl", "--backend", "numpy", "--variant", "separable-global",
+                             "--variant", "library", "--set", "radius=1", "--set", f"input={astronaut_png}",
+                             "--set", "data=normal,integer", "--db", str(db)],
+                            cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    from gpgpu.results import load, parse_run_ref
+
+    cells = load(parse_run_ref(str(db)))["cells"]
+    assert cells and all(c["params"]["input"] == str(astronaut_png) for c in cells)
+    assert {c["status"] for c in cells} == {"verified"}
+
+
+def test_a_missing_input_file_is_a_one_line_error(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "gpgpu", "run", "--quick", "--workload", "blur",
+                             "--set", "input=/nowhere/x.png", "--db", str(tmp_path / "r.sqlite")],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "unknown value for axis input: '/nowhere/x.png'; valid: random, a path to an image file" in result.stderr

@@ -26,6 +26,8 @@ AXES = [
     Axis("radius", "int", (8,), minimum=1, maximum=32, help="taps per pass = 2 radius + 1; sigma = radius / 3"),
     Axis("data", "str", ("normal",), choices=("normal", "integer"),
          help="normal: uniform [0, 1) image, Gaussian weights; integer: exact integer image and weights"),
+    Axis("input", "file", ("random",), choices=("random",),
+         help="random, or an image file (first channel, centre-cropped or edge-padded to size)"),
     Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
     Axis("group", "str", ("16x16",), choices=GROUPS, help="work-group shape, width x height"),
     Axis("weights", "str", ("constant",), choices=WEIGHT_SPACES,
@@ -67,6 +69,26 @@ def separable_reference(image: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return sum(weights[k] * padded[k:k + h, :] for k in range(2 * r + 1))
 
 
+def image_from_file(path: str, side: int, integer: bool) -> np.ndarray:
+    """The file's first channel as stored values (no colour conversion), centre-cropped or
+    edge-padded to side x side; for the exact integer case quantised to 0..15."""
+    from gpgpu import imageio
+
+    channel = imageio.read(path).pixels[:, :, 0]
+    rows = _fit(channel.shape[0], side)
+    cols = _fit(channel.shape[1], side)
+    fitted = np.pad(channel[rows[0]:rows[1], cols[0]:cols[1]],
+                    ((0, max(0, side - channel.shape[0])), (0, max(0, side - channel.shape[1]))), mode="edge")
+    if integer:
+        fitted = np.round(fitted * 15)
+    return np.ascontiguousarray(fitted, dtype=np.float32)
+
+
+def _fit(length: int, side: int) -> tuple[int, int]:
+    start = max(0, (length - side) // 2)
+    return start, start + min(length, side)
+
+
 def parse_group(text: str) -> tuple[int, int]:
     gx, gy = text.split("x")
     return int(gx), int(gy)
@@ -83,6 +105,8 @@ class Blur(Workload):
         else:
             image = rng.random((side, side), dtype=np.float32)
             weights = gaussian_weights(r)
+        if params.get("input", "random") != "random":
+            image = image_from_file(params["input"], side, integer=params["data"] == "integer")
         return {"image": image, "weights": weights.astype(np.float32), "weights64": weights}
 
     def reference(self, params: dict, inputs: dict) -> dict:
@@ -139,7 +163,7 @@ WORKLOAD = Blur(
     "blur",
     "separable Gaussian blur, clamp-to-edge, float32 single channel",
     AXES,
-    problem_axes=("size", "radius", "data", "host_memory"),
+    problem_axes=("size", "radius", "data", "input", "host_memory"),
     variants=VARIANTS,
-    input_axes=("size", "radius", "data"),
+    input_axes=("size", "radius", "data", "input"),
 )
