@@ -40,13 +40,16 @@ def test_oiio_round_trip_keeps_channels_depth_and_values(astronaut_png, tmp_path
     assert np.array_equal(back.pixels, rgba.pixels)
 
 
-@pytest.mark.parametrize("slug", kernel_device_slugs())
-@pytest.mark.parametrize("variant", ["direct-2d", "separable-global", "separable-local", "image"])
-def test_astronaut_blurred_on_each_backend_equals_numpy(astronaut_png, slug, variant):
+def kernel_variants():
     from gpgpu import workloads
 
-    if variant not in workloads.get("blur").backend_variants(slug.split(":")[0]):
-        pytest.skip(f"{variant} is not written for {slug.split(':')[0]} yet")
+    spec = workloads.get("blur")
+    return [(slug, v) for slug in kernel_device_slugs() for v in spec.backend_variants(slug.split(":")[0])
+            if not spec.variant(v).baseline]
+
+
+@pytest.mark.parametrize("slug, variant", kernel_variants())
+def test_astronaut_blurred_on_each_backend_equals_numpy(astronaut_png, slug, variant):
     pixels = imageio.read(astronaut_png).pixels[:160, :96]  # non-square on purpose
     blurred, checks = blur_image.blur_picture(pixels, 1.5, open_all()[slug], variant)
     _, weights = blur_image.weights_for(1.5)

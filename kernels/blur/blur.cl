@@ -12,8 +12,10 @@
 #define WEIGHT(k) weights[(k)]
 #else
 #define WEIGHTS_PARAM const __global float* unused_weights
+#ifdef WEIGHT_LIST
 __constant float compiled_weights[TAPS] = {WEIGHT_LIST};
 #define WEIGHT(k) compiled_weights[(k)]
+#endif
 #endif
 
 inline int clamp_index(int i, int n) { return clamp(i, 0, n - 1); }
@@ -125,3 +127,51 @@ void blur_columns_image(__read_only image2d_t src, __global float* dst, WEIGHTS_
         total += WEIGHT(j) * read_imagef(src, clamp_nearest, (int2)(x, y + j - RADIUS)).x;
     dst[y * width + x] = total;
 }
+
+// linear-sampling: pairs of taps merged into one bilinear fetch at a fractional offset (Rakos):
+// MERGED taps of (offset, weight), offsets relative to the output pixel, symmetric about 0.
+// GPUs filter with 8-bit fractions, so this variant carries a looser tolerance (~1e-3).
+#if WEIGHTS_MODE == 0
+#define TAPS_PARAM __constant float2* merged
+#define MERGED_TAP(k) merged[(k)]
+#elif WEIGHTS_MODE == 1
+#define TAPS_PARAM const __global float2* merged
+#define MERGED_TAP(k) merged[(k)]
+#else
+#define TAPS_PARAM const __global float2* unused_merged
+#ifdef MERGED_LIST
+__constant float2 compiled_merged[MERGED] = {MERGED_LIST};
+#define MERGED_TAP(k) compiled_merged[(k)]
+#endif
+#endif
+
+#ifdef MERGED
+__constant sampler_t clamp_linear = CLK_NORMALIZED_COORDS_FALSE | CLK_ADDRESS_CLAMP_TO_EDGE |
+                                    CLK_FILTER_LINEAR;
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_rows_linear(__read_only image2d_t src, __write_only image2d_t dst, TAPS_PARAM,
+                      const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int k = 0; k < MERGED; ++k) {
+        const float2 tap = MERGED_TAP(k);
+        total += tap.y * read_imagef(src, clamp_linear, (float2)(x + 0.5f + tap.x, y + 0.5f)).x;
+    }
+    write_imagef(dst, (int2)(x, y), (float4)(total, 0.0f, 0.0f, 1.0f));
+}
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_columns_linear(__read_only image2d_t src, __global float* dst, TAPS_PARAM,
+                         const int width, const int height) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int k = 0; k < MERGED; ++k) {
+        const float2 tap = MERGED_TAP(k);
+        total += tap.y * read_imagef(src, clamp_linear, (float2)(x + 0.5f, y + 0.5f + tap.x)).x;
+    }
+    dst[y * width + x] = total;
+}
+#endif

@@ -42,6 +42,9 @@ VARIANTS = [
             ("group", "weights")),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
             "clamp-to-edge sampling", ("group", "weights")),
+    Variant("linear-sampling", "image passes with pairs of taps merged into one bilinear fetch "
+            "(half the fetches; tolerance 1e-3 of the image range: GPUs filter with 8-bit fractions)",
+            ("group", "weights")),
     Variant("library", "the library call: NumPy float32 separable passes, jax (edge-padded input, "
             "'valid' convolution)", baseline=True),
 ]
@@ -135,6 +138,8 @@ class Blur(Workload):
             return Check(ok, max_err, rel, 0.0, f"exact: interior {inner_max:g}, border {border_max:g}")
         taps = (launch_shape or {}).get("serial_chain", 2 * (2 * r + 1))
         tol = (taps + 4) * 2.0**-24 * float(np.abs(inputs["image"]).max())
+        # hardware bilinear filtering keeps 8 fractional bits of the tap position
+        tol = max(tol, (launch_shape or {}).get("filter_tolerance", 0.0) * float(np.abs(inputs["image"]).max()))
         ok = max_err <= tol
         return Check(ok, max_err, rel, tol, f"interior {inner_max:.3g}, border {border_max:.3g}")
 
@@ -154,8 +159,28 @@ def own_traffic(cell: Cell) -> Traffic:
     return Traffic(8 * pixels, 8 * pixels, compulsory.flops, kind="copy")
 
 
+def merged_taps(weights: np.ndarray) -> np.ndarray:
+    """(offset, weight) pairs of the linear-sampling trick: the centre tap alone, then taps
+    k and k+1 on each side merged at offset k + w[k+1] / (w[k] + w[k+1]) with weight w[k] + w[k+1]."""
+    r = len(weights) // 2
+    right = []
+    k = 1
+    while k <= r:
+        if k + 1 <= r:
+            w1, w2 = weights[r + k], weights[r + k + 1]
+            right.append((k + w2 / (w1 + w2), w1 + w2))
+            k += 2
+        else:
+            right.append((float(k), weights[r + k]))
+            k += 1
+    taps = [(-o, w) for o, w in reversed(right)] + [(0.0, weights[r])] + right
+    return np.asarray(taps, dtype=np.float64)
+
+
 def serial_chain(cell: Cell) -> int:
     taps = 2 * cell.p["radius"] + 1
+    if cell.variant == "linear-sampling":
+        return 2 * len(merged_taps(np.ones(taps))) + 4  # each bilinear fetch adds two products
     return taps * taps if cell.variant == "direct-2d" else 2 * taps
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import own_traffic, serial_chain
+from gpgpu.workloads.blur import merged_taps, own_traffic, serial_chain
 from gpgpu.workloads.blur.geometry import defines, grid, group_shape, require_local_memory
 from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
@@ -14,7 +14,10 @@ from gpgpu.workloads.spec import Cell, Launch
 KERNEL_FILE = "blur/blur.cl"
 PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
           "separable-local": ("blur_rows_local", "blur_columns_local"),
-          "image": ("blur_rows_image", "blur_columns_image")}
+          "image": ("blur_rows_image", "blur_columns_image"),
+          "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
+IMAGE_VARIANTS = ("image", "linear-sampling")
+FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -22,20 +25,21 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     require_host_memory(cell, device)
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
     shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if cell.variant == "separable-local" else 0
-    if cell.variant == "image" and not info.features.get("images"):
+    if cell.variant in IMAGE_VARIANTS and not info.features.get("images"):
         raise Skip(f"{info.name} has no image support")
-    built = device.build(KERNEL_FILE, defines(cell, inputs["weights"], gx, gy))
+    taps = _taps(cell, inputs)
+    built = device.build(KERNEL_FILE, _defines(cell, inputs, taps, gx, gy))
     kernels = [built.kernel(name) for name in PASSES[cell.variant]]
     reports = [device.kernel_report(built, name) for name in PASSES[cell.variant]]
     for report in reports:
         if report["max_work_group_size"] < gx * gy:
             raise Skip(f"group={cell.p['group']} exceeds this kernel's limit ({report['max_work_group_size']})")
 
-    if cell.variant == "image":
+    if cell.variant in IMAGE_VARIANTS:
         src = ImageInput(device, inputs["image"], cell.p["host_memory"])
     else:
         src = device.input_buffer(inputs["image"], cell.p["host_memory"])
-    weights = device.input_buffer(inputs["weights"], "copy")
+    weights = device.input_buffer(taps, "copy")
     out = device.empty((side, side), np.float32)
     device.fill(out, np.nan, side * side)
     middle = _intermediate(device, cell, side)
@@ -62,13 +66,33 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         occupancy=occupancy.describe(info, gx * gy, reports[0].get("registers"), shared,
                                      kernel=reports[0]["kernel"]),
         launch_shape={"global_size": list(global_size), "local_size": list(local_size),
-                      "serial_chain": serial_chain(cell)},
+                      "serial_chain": serial_chain(cell),
+                      **({"filter_tolerance": FILTER_TOLERANCE, "fetches_per_pass": len(taps)}
+                         if cell.variant == "linear-sampling" else {})},
     )
+
+
+def _taps(cell: Cell, inputs: dict) -> np.ndarray:
+    """The weights the kernel reads: plain taps, or merged (offset, weight) pairs."""
+    if cell.variant != "linear-sampling":
+        return inputs["weights"]
+    if cell.p["data"] == "integer":
+        raise Skip("linear-sampling rounds tap positions in the filter: the exact integer case does not apply")
+    return merged_taps(inputs["weights64"]).astype(np.float32)
+
+
+def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int) -> dict:
+    out = defines(cell, inputs["weights"], gx, gy)
+    if cell.variant == "linear-sampling":
+        out["MERGED"] = len(taps)
+        if cell.p["weights"] == "compile-time":
+            out["MERGED_LIST"] = ",".join(f"(float2)({float(o)!r}f,{float(w)!r}f)" for o, w in taps)  # no spaces: one -D option
+    return out
 
 
 def _intermediate(device, cell: Cell, side: int):
     """The row pass's output: a buffer, or an image the column pass samples."""
-    if cell.variant == "image":
+    if cell.variant in IMAGE_VARIANTS:
         cl = device.cl
         fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
         return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
