@@ -175,3 +175,33 @@ void blur_columns_linear(__read_only image2d_t src, __global float* dst, TAPS_PA
     dst[y * width + x] = total;
 }
 #endif
+
+// fused-local: one kernel, both passes through local memory. The group stages its tile plus a
+// RADIUS apron on all four sides, blurs the rows of the whole (GROUP_Y + 2R)-row band into a
+// second local array, then blurs its columns: no intermediate image in global memory.
+#define FUSED_W (GROUP_X + 2 * RADIUS)
+#define FUSED_H (GROUP_Y + 2 * RADIUS)
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_fused_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+                      const int width, const int height) {
+    __local float tile[FUSED_H][FUSED_W];
+    __local float rows[FUSED_H][GROUP_X];
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int x0 = get_group_id(0) * GROUP_X - RADIUS, y0 = get_group_id(1) * GROUP_Y - RADIUS;
+    for (int j = ly; j < FUSED_H; j += GROUP_Y)
+        for (int i = lx; i < FUSED_W; i += GROUP_X)
+            tile[j][i] = src[clamp_index(y0 + j, height) * width + clamp_index(x0 + i, width)];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int j = ly; j < FUSED_H; j += GROUP_Y) {
+        float total = 0.0f;
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[j][lx + i];
+        rows[j][lx] = total;
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= width || y >= height) return;
+    float total = 0.0f;
+    for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx];
+    dst[y * width + x] = total;
+}

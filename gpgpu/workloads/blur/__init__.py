@@ -40,6 +40,8 @@ VARIANTS = [
             ("group", "weights")),
     Variant("separable-local", "each pass loads a tile plus its apron into local/shared memory",
             ("group", "weights")),
+    Variant("fused-local", "one kernel: tile plus apron on all sides in local memory, row pass into "
+            "a second local array, then the column pass; no intermediate image", ("group", "weights")),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
             "clamp-to-edge sampling", ("group", "weights")),
     Variant("linear-sampling", "image passes with pairs of taps merged into one bilinear fetch "
@@ -154,8 +156,8 @@ def own_traffic(cell: Cell) -> Traffic:
     """The variant's own model: separable passes move the intermediate image out and back."""
     pixels = cell.p["size"] ** 2
     compulsory = WORKLOAD.traffic(cell)
-    if cell.variant == "direct-2d":
-        return compulsory
+    if cell.variant in ("direct-2d", "fused-local"):
+        return compulsory  # tile overlap is re-read through caches, not counted
     return Traffic(8 * pixels, 8 * pixels, compulsory.flops, kind="copy")
 
 

@@ -35,10 +35,16 @@ def local_tile_bytes(cell: Cell, gx: int, gy: int) -> int:
     return 4 * max(gy * (gx + 2 * r), (gy + 2 * r) * gx)
 
 
+def fused_tile_bytes(cell: Cell, gx: int, gy: int) -> int:
+    """fused-local: the tile with a four-sided apron plus the row-blurred band."""
+    r = cell.p["radius"]
+    return 4 * ((gy + 2 * r) * (gx + 2 * r) + (gy + 2 * r) * gx)
+
+
 def require_local_memory(cell: Cell, gx: int, gy: int, limit: int | None) -> int:
-    need = local_tile_bytes(cell, gx, gy)
+    need = fused_tile_bytes(cell, gx, gy) if cell.variant == "fused-local" else local_tile_bytes(cell, gx, gy)
     if limit is not None and need > limit:
-        raise Skip(f"separable-local needs {need} bytes of local memory for group={cell.p['group']} "
+        raise Skip(f"{cell.variant} needs {need} bytes of local memory for group={cell.p['group']} "
                    f"radius={cell.p['radius']}; the device has {limit}")
     return need
 

@@ -14,6 +14,7 @@ from gpgpu.workloads.spec import Cell, Launch
 KERNEL_FILE = "blur/blur.cl"
 PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
           "separable-local": ("blur_rows_local", "blur_columns_local"),
+          "fused-local": ("blur_fused_local",),
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
 IMAGE_VARIANTS = ("image", "linear-sampling")
@@ -24,7 +25,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     info, side = device.info, cell.p["size"]
     require_host_memory(cell, device)
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
-    shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if cell.variant == "separable-local" else 0
+    uses_local = cell.variant in ("separable-local", "fused-local")
+    shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if uses_local else 0
     if cell.variant in IMAGE_VARIANTS and not info.features.get("images"):
         raise Skip(f"{info.name} has no image support")
     taps = _taps(cell, inputs)
@@ -96,7 +98,8 @@ def _intermediate(device, cell: Cell, side: int):
         cl = device.cl
         fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
         return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
-    return device.empty((side, side), np.float32) if cell.variant != "direct-2d" else None
+    single_pass = cell.variant in ("direct-2d", "fused-local")
+    return None if single_pass else device.empty((side, side), np.float32)
 
 
 class ImageInput:
