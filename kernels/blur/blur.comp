@@ -2,7 +2,7 @@
 // Separable Gaussian blur, clamp-to-edge: the GLSL twin of blur.cl. Injected after #version:
 // RADIUS, GROUP_X, GROUP_Y, WEIGHTS_MODE (0 a std140 uniform block, 1 a std430 storage buffer,
 // 2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only), and exactly one entry: KERNEL_DIRECT,
-// KERNEL_ROWS, KERNEL_COLUMNS, KERNEL_ROWS_LOCAL, KERNEL_COLUMNS_LOCAL, KERNEL_ROWS_IMAGE or
+// KERNEL_ROWS, KERNEL_COLUMNS, KERNEL_ROWS_LOCAL, KERNEL_COLUMNS_LOCAL, KERNEL_FUSED_LOCAL, KERNEL_ROWS_IMAGE or
 // KERNEL_COLUMNS_IMAGE. Uniforms: width, height. Images are row-major float32.
 // Bindings: storage 0 src, 1 dst, 2 weights (mode 1); uniform block 0 weights (mode 0);
 // texture unit 0 the sampled source (image entries); image unit 0 the row pass's output.
@@ -117,6 +117,33 @@ void main() {
     if (int(gl_GlobalInvocationID.x) >= width || y >= height) return;
     float total = 0.0;
     for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * tile[ly + j][lx];
+    dst[y * width + x] = total;
+}
+
+#elif defined(KERNEL_FUSED_LOCAL)
+// fused-local: one dispatch, both passes through shared memory (as blur.cl's blur_fused_local):
+// stage the tile plus a four-sided apron, blur the rows of the whole band, then the columns.
+#define FUSED_W (GROUP_X + 2 * RADIUS)
+#define FUSED_H (GROUP_Y + 2 * RADIUS)
+shared float tile[FUSED_H][FUSED_W];
+shared float rows[FUSED_H][GROUP_X];
+void main() {
+    const int lx = int(gl_LocalInvocationID.x), ly = int(gl_LocalInvocationID.y);
+    const int x0 = int(gl_WorkGroupID.x) * GROUP_X - RADIUS, y0 = int(gl_WorkGroupID.y) * GROUP_Y - RADIUS;
+    for (int j = ly; j < FUSED_H; j += GROUP_Y)
+        for (int i = lx; i < FUSED_W; i += GROUP_X)
+            tile[j][i] = src[clamp_index(y0 + j, height) * width + clamp_index(x0 + i, width)];
+    barrier();
+    for (int j = ly; j < FUSED_H; j += GROUP_Y) {
+        float total = 0.0;
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[j][lx + i];
+        rows[j][lx] = total;
+    }
+    barrier();
+    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
+    if (x >= width || y >= height) return;
+    float total = 0.0;
+    for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx];
     dst[y * width + x] = total;
 }
 

@@ -18,6 +18,7 @@ from gpgpu.workloads.spec import Cell, Launch
 KERNEL_FILE = "blur/blur.comp"
 PASSES = {"direct-2d": ("KERNEL_DIRECT",), "separable-global": ("KERNEL_ROWS", "KERNEL_COLUMNS"),
           "separable-local": ("KERNEL_ROWS_LOCAL", "KERNEL_COLUMNS_LOCAL"),
+          "fused-local": ("KERNEL_FUSED_LOCAL",),
           "image": ("KERNEL_ROWS_IMAGE", "KERNEL_COLUMNS_IMAGE")}
 SRC, DST, WEIGHTS_SSBO = 0, 1, 2  # storage-buffer bindings in blur.comp
 WEIGHTS_UBO, TEXTURE_UNIT, IMAGE_UNIT = 0, 0, 0
@@ -32,7 +33,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                    "texture (glTexSubImage2D, copy only)")
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
     shared = (require_local_memory(cell, gx, gy, info.local_mem_bytes)
-              if cell.variant == "separable-local" else 0)
+              if cell.variant in ("separable-local", "fused-local") else 0)
     bx, by = _dispatch(cell, info, gx, gy)
     base = defines(cell, inputs["weights"], gx, gy)
     programs = [device.build(KERNEL_FILE, {**base, entry: 1}, shared) for entry in PASSES[cell.variant]]
@@ -93,7 +94,8 @@ def _intermediate(device, cell: Cell, side: int) -> Any:
     """The row pass's output: a buffer, an r32f texture the column pass samples, or nothing."""
     if cell.variant == "image":
         return _texture(device, side)
-    return device.empty((side, side), np.float32) if cell.variant != "direct-2d" else None
+    single_pass = cell.variant in ("direct-2d", "fused-local")
+    return None if single_pass else device.empty((side, side), np.float32)
 
 
 def _texture(device, side: int) -> Any:
