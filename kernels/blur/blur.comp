@@ -10,6 +10,9 @@
 // GROUP_X x GROUP_Y work-groups whose edge invocations idle.
 
 #define TAPS (2 * RADIUS + 1)
+#ifndef WEIGHT_COUNT
+#define WEIGHT_COUNT TAPS  // linear-sampling passes 2 x MERGED floats: (offset, weight) pairs
+#endif
 
 layout(local_size_x = GROUP_X, local_size_y = GROUP_Y) in;
 
@@ -18,22 +21,23 @@ uniform int height;
 
 #if WEIGHTS_MODE == 0
 // std140 pads every float array element to 16 bytes: pack four weights per vec4 instead.
-layout(std140, binding = 0) uniform Weights { vec4 weights_v[(TAPS + 3) / 4]; };
+layout(std140, binding = 0) uniform Weights { vec4 weights_v[(WEIGHT_COUNT + 3) / 4]; };
 #define WEIGHT(k) weights_v[(k) / 4][(k) % 4]
 #elif WEIGHTS_MODE == 1
 layout(std430, binding = 2) readonly buffer Weights { float weights[]; };
 #define WEIGHT(k) weights[(k)]
 #else
-const float compiled_weights[TAPS] = float[](WEIGHT_LIST);
+const float compiled_weights[WEIGHT_COUNT] = float[](WEIGHT_LIST);
 #define WEIGHT(k) compiled_weights[(k)]
 #endif
 
-#if defined(KERNEL_ROWS_IMAGE) || defined(KERNEL_COLUMNS_IMAGE)
+#if defined(KERNEL_ROWS_IMAGE) || defined(KERNEL_COLUMNS_IMAGE) || defined(KERNEL_ROWS_LINEAR) || \
+    defined(KERNEL_COLUMNS_LINEAR)
 layout(binding = 0) uniform sampler2D src_tex;
 #else
 layout(std430, binding = 0) readonly buffer Src { float src[]; };
 #endif
-#if !defined(KERNEL_ROWS_IMAGE)
+#if !defined(KERNEL_ROWS_IMAGE) && !defined(KERNEL_ROWS_LINEAR)
 layout(std430, binding = 1) writeonly buffer Dst { float dst[]; };
 #endif
 
@@ -168,6 +172,31 @@ void main() {
     float total = 0.0;
     for (int j = 0; j < TAPS; ++j)
         total += WEIGHT(j) * texelFetch(src_tex, ivec2(x, clamp_index(y + j - RADIUS, height)), 0).r;
+    dst[y * width + x] = total;
+}
+#elif defined(KERNEL_ROWS_LINEAR)
+// linear-sampling: MERGED bilinear fetches of (offset, weight) pairs, as blur.cl. The textures
+// are LINEAR + CLAMP_TO_EDGE; texture() takes normalised coordinates at texel centres.
+layout(r32f, binding = 0) writeonly uniform image2D mid_img;
+
+void main() {
+    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
+    if (x >= width || y >= height) return;
+    const vec2 size = vec2(width, height);
+    float total = 0.0;
+    for (int k = 0; k < MERGED; ++k)
+        total += WEIGHT(2 * k + 1) * texture(src_tex, vec2(x + 0.5 + WEIGHT(2 * k), y + 0.5) / size).r;
+    imageStore(mid_img, ivec2(x, y), vec4(total, 0.0, 0.0, 1.0));
+}
+
+#elif defined(KERNEL_COLUMNS_LINEAR)
+void main() {
+    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
+    if (x >= width || y >= height) return;
+    const vec2 size = vec2(width, height);
+    float total = 0.0;
+    for (int k = 0; k < MERGED; ++k)
+        total += WEIGHT(2 * k + 1) * texture(src_tex, vec2(x + 0.5, y + 0.5 + WEIGHT(2 * k)) / size).r;
     dst[y * width + x] = total;
 }
 #endif

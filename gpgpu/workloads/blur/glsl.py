@@ -10,7 +10,7 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import own_traffic, serial_chain
+from gpgpu.workloads.blur import merged_taps, own_traffic, serial_chain
 from gpgpu.workloads.blur.geometry import defines, grid, group_shape, require_local_memory
 from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
@@ -19,7 +19,10 @@ KERNEL_FILE = "blur/blur.comp"
 PASSES = {"direct-2d": ("KERNEL_DIRECT",), "separable-global": ("KERNEL_ROWS", "KERNEL_COLUMNS"),
           "separable-local": ("KERNEL_ROWS_LOCAL", "KERNEL_COLUMNS_LOCAL"),
           "fused-local": ("KERNEL_FUSED_LOCAL",),
-          "image": ("KERNEL_ROWS_IMAGE", "KERNEL_COLUMNS_IMAGE")}
+          "image": ("KERNEL_ROWS_IMAGE", "KERNEL_COLUMNS_IMAGE"),
+          "linear-sampling": ("KERNEL_ROWS_LINEAR", "KERNEL_COLUMNS_LINEAR")}
+TEXTURE_VARIANTS = ("image", "linear-sampling")
+FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 SRC, DST, WEIGHTS_SSBO = 0, 1, 2  # storage-buffer bindings in blur.comp
 WEIGHTS_UBO, TEXTURE_UNIT, IMAGE_UNIT = 0, 0, 0
 
@@ -28,19 +31,23 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     info, side = device.info, cell.p["size"]
     require_host_memory(cell, device)
-    if cell.variant == "image" and cell.p["host_memory"] != "copy":
+    if cell.variant in TEXTURE_VARIANTS and cell.p["host_memory"] != "copy":
         raise Skip(f"host_memory={cell.p['host_memory']}: the image variant uploads into a "
                    "texture (glTexSubImage2D, copy only)")
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
     shared = (require_local_memory(cell, gx, gy, info.local_mem_bytes)
               if cell.variant in ("separable-local", "fused-local") else 0)
     bx, by = _dispatch(cell, info, gx, gy)
-    base = defines(cell, inputs["weights"], gx, gy)
+    weights = _weight_values(cell, inputs)
+    base = defines(cell, weights, gx, gy)
+    if cell.variant == "linear-sampling":
+        base.update(MERGED=len(weights) // 2, WEIGHT_COUNT=len(weights))
     programs = [device.build(KERNEL_FILE, {**base, entry: 1}, shared) for entry in PASSES[cell.variant]]
 
-    src = (TextureInput(device, inputs["image"]) if cell.variant == "image"
+    linear = cell.variant == "linear-sampling"
+    src = (TextureInput(device, inputs["image"], linear) if cell.variant in TEXTURE_VARIANTS
            else device.input_buffer(inputs["image"], cell.p["host_memory"]))
-    bind_weights = _weights(device, cell, inputs["weights"])
+    bind_weights = _weights(device, cell, weights)
     out = device.empty((side, side), np.float32)
     device.fill(out, np.nan, side * side)  # poisoned: a pass that writes nothing fails
     middle = _intermediate(device, cell, side)
@@ -60,7 +67,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         occupancy=occupancy.describe(info, gx * gy, None, shared,
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
         launch_shape={"global_size": [bx * gx, by * gy], "local_size": [gx, gy],
-                      "dispatch": [bx, by], "serial_chain": serial_chain(cell)},
+                      "dispatch": [bx, by], "serial_chain": serial_chain(cell),
+                      **({"filter_tolerance": FILTER_TOLERANCE} if linear else {})},
     )
 
 
@@ -73,6 +81,15 @@ def _dispatch(cell: Cell, info, gx: int, gy: int) -> tuple[int, int]:
         raise Skip(f"a {bx} x {by} dispatch exceeds GL_MAX_COMPUTE_WORK_GROUP_COUNT "
                    f"({max_x} x {max_y})")
     return bx, by
+
+
+def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
+    """The floats WEIGHT(k) reads: the taps, or linear-sampling's interleaved (offset, weight)."""
+    if cell.variant != "linear-sampling":
+        return inputs["weights"]
+    if cell.p["data"] == "integer":
+        raise Skip("linear-sampling rounds tap positions in the filter: the exact integer case does not apply")
+    return merged_taps(inputs["weights64"]).astype(np.float32).reshape(-1)
 
 
 def _weights(device, cell: Cell, weights: np.ndarray) -> Callable[[], None]:
@@ -92,18 +109,20 @@ def _weights(device, cell: Cell, weights: np.ndarray) -> Callable[[], None]:
 
 def _intermediate(device, cell: Cell, side: int) -> Any:
     """The row pass's output: a buffer, an r32f texture the column pass samples, or nothing."""
-    if cell.variant == "image":
-        return _texture(device, side)
+    if cell.variant in TEXTURE_VARIANTS:
+        return _texture(device, side, cell.variant == "linear-sampling")
     single_pass = cell.variant in ("direct-2d", "fused-local")
     return None if single_pass else device.empty((side, side), np.float32)
 
 
-def _texture(device, side: int) -> Any:
-    """A side x side GL_R32F texture sampled NEAREST with CLAMP_TO_EDGE, as blur.cl's sampler."""
+def _texture(device, side: int, linear: bool = False) -> Any:
+    """A side x side GL_R32F texture with CLAMP_TO_EDGE, sampled NEAREST (as blur.cl's sampler)
+    or LINEAR (linear-sampling)."""
     import moderngl  # the GL backend's optional extra: imported only once a texture is made
 
     tex = device.ctx.texture((side, side), 1, dtype="f4")
-    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)  # no mipmaps: complete at level 0
+    mode = moderngl.LINEAR if linear else moderngl.NEAREST
+    tex.filter = (mode, mode)  # no mipmaps: complete at level 0
     tex.repeat_x = tex.repeat_y = False
     return tex
 
@@ -116,7 +135,7 @@ def _runner(device, cell: Cell, programs: list, src, middle, out, bind_weights: 
 
     def launch(program, read, write) -> None:
         bind_weights()
-        if cell.variant == "image":
+        if cell.variant in TEXTURE_VARIANTS:
             read.use(TEXTURE_UNIT)
             if write is middle:
                 write.bind_to_image(IMAGE_UNIT, read=False, write=True)
@@ -144,9 +163,9 @@ class TextureInput:
     """The source image as a sampled GL_R32F texture, uploaded by glTexSubImage2D (the only host
     strategy a texture has here: persistent mappings back buffers, not textures)."""
 
-    def __init__(self, device, host: np.ndarray):
+    def __init__(self, device, host: np.ndarray, linear: bool = False):
         self.device, self.host = device, np.ascontiguousarray(host, dtype=np.float32)
-        self.arg = _texture(device, host.shape[0])
+        self.arg = _texture(device, host.shape[0], linear)
         self.upload()
         device.synchronize()
 
