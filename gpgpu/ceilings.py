@@ -1,4 +1,5 @@
-"""Ceilings of a run, and each cell's fraction of the ceiling of its kind (read-side only)."""
+"""Ceilings of a run, and each cell's fraction of the ceiling of its kind, computed when results
+are read (nothing here writes)."""
 
 from __future__ import annotations
 

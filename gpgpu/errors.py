@@ -23,10 +23,6 @@ class Skip(Exception):
         self.reason = reason
 
 
-class BackendUnavailable(GpgpuError):
-    """A backend cannot be used here; `reason` says why (missing extra, no driver, ...)."""
-
-
 class KernelBuildError(GpgpuError):
     """A kernel failed to compile. Keeps the compiler log, the options and the source path."""
 

@@ -1,7 +1,7 @@
 """Matrix files (benchmarks/*.toml) and their expansion into cells.
 
-A matrix file has an optional [measure] table (budget_s, min_samples, noise_target, warmup,
-timeout_s, end_to_end_budget_s) and, per workload, a list of sweeps:
+A matrix file has an optional [measure] table (budget_s, min_samples, max_samples,
+noise_target, warmup, timeout_s, end_to_end_budget_s) and, per workload, a list of sweeps:
 
     [[reduce]]
     variants = ["tree-local", "coarsened"]   # default: every variant

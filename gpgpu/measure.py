@@ -15,9 +15,9 @@ from gpgpu.workloads.spec import Cell, Launch, Workload
 
 @dataclass(frozen=True)
 class MeasureConfig:
-    """The stopping rule: at least `min_samples`, then stop once the median's relative standard
-    error is under `noise_target`, or the `budget_s` is spent (with at least 3 samples), or after
-    4 x budget whatever the count."""
+    """The stopping rule: stop once there are `min_samples` and the median's relative standard
+    error is under `noise_target`; or once `budget_s` is spent with at least 3 samples (a slow
+    kernel); or after 4 x budget whatever the count (a kernel slower than the budget itself)."""
 
     warmup: int = 2
     min_samples: int = 10

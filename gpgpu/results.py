@@ -86,7 +86,8 @@ class Results:
         self.db.commit()
 
     def add_cell(self, run_id: int, cell: Cell, record: dict, traffic: Traffic | None) -> None:
-        stats = record.get("stats") or {}
+        verified = record["status"] == "verified"
+        stats = (record.get("stats") or {}) if verified else {}  # a failed cell gets no performance figure
         median = stats.get("median")
         own = record.get("own_traffic")
         e2e = (record.get("end_to_end") or {}).get("stats", {}).get("median")
@@ -98,7 +99,7 @@ class Results:
             "status": record["status"], "reason": record.get("reason", ""), "timer": record.get("timer"),
             "median_s": median, "min_s": stats.get("min"), "iqr_s": stats.get("iqr"),
             "rel_noise": stats.get("rel_noise"), "n_samples": stats.get("n"),
-            "samples": json.dumps(record["samples"]) if "samples" in record else None,
+            "samples": json.dumps(record["samples"]) if verified and "samples" in record else None,
             "traffic_kind": traffic.kind if traffic else None,
             "bytes_read": traffic.bytes_read if traffic else None,
             "bytes_written": traffic.bytes_written if traffic else None,

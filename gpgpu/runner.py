@@ -121,7 +121,9 @@ class DeviceWorker:
         if self.proc is not None and self.proc.is_alive():
             self.proc.kill()
             self.proc.join(5)
-        self.proc = None
+        if self.conn is not None:
+            self.conn.close()
+        self.proc = self.conn = None
 
 
 def plan_cells(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]],
@@ -167,11 +169,14 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
     results = Results(options.database)
     try:
         run_id, done = _open_run(results, options, matrix, found, argv)
+        if options.resume is not None:  # a resumed run keeps its own seed and stopping rule
+            stored = results.run(run_id)
+            options.seed, options.measure = stored["seed"], stored["matrix"].get("measure", options.measure)
         for info in devices:
             if info["slug"] in per_device:
                 results.add_device(run_id, info)
         todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in per_device.items()}
-        skips = planned_skips([c for cells in todo.values() for c in cells],
+        skips = planned_skips([c for cells in per_device.values() for c in cells],
                               {d["slug"]: d.get("ignored_axes", {}) for d in devices})
         skips.update(sweep_skips(matrix, list(per_device), selection))
         total = sum(len(c) for c in todo.values())

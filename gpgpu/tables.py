@@ -6,7 +6,7 @@ from typing import Any, Iterable
 
 from gpgpu import workloads
 from gpgpu.axes import format_state
-from gpgpu.ceilings import device_ceilings, with_fractions
+from gpgpu.ceilings import cell_rate, device_ceilings, with_fractions
 
 
 def render(headers: list[str], rows: Iterable[list[Any]]) -> str:
@@ -56,7 +56,7 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
         if c["workload"] == "ceiling" and not include_ceilings:
             continue
         spec = workloads.get(c["workload"])
-        rate = c.get("gflops") if c.get("traffic_kind") == "fma" else c.get("gbps")
+        rate = cell_rate(c)
         unit = "GFLOP/s" if c.get("traffic_kind") == "fma" else "GB/s"
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", format_state(spec.axes, c["params"]),

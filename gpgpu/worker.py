@@ -55,12 +55,16 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
     conn.send(("ready", device.info.as_dict()))
     config = MeasureConfig.from_dict(options.get("measure", {}))
     cache = InputCache(options["seed"])
+    last_workload = None
     while True:
         message = conn.recv()
         if message is None:
             break
         cell = Cell(message["workload"], message["variant"], message["device"],
                     tuple(tuple(kv) for kv in message["params"]))
+        if cell.workload != last_workload:
+            device.release_reused()  # the ceilings' gigabytes are not needed by the workloads
+            last_workload = cell.workload
         conn.send(("result", measure_one(cell, device, cache, config)))
     device.close()
 
@@ -73,14 +77,18 @@ def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig) 
         inputs, reference, seed = cache.get(workload, cell)
     except Skip as skip:
         return {"status": "skipped", "reason": skip.reason, "timer": device.info.timer}
+    except Exception as exc:  # a bad input file or an allocation failure fails this cell only
+        return {"status": "failed", "reason": f"inputs could not be made: {type(exc).__name__}: {exc}"[:400],
+                "timer": device.info.timer, "error": {"trace": traceback.format_exc()}}
     record = measure(cell, workload, device, inputs, reference, config)
     record["seed"] = seed
     return record
 
 
 class InputCache:
-    """Inputs and their float64 reference depend only on the input axes, so consecutive cells
-    (other variants, launch shapes, backends) reuse them. Seeded per input state."""
+    """Inputs and their float64 reference depend only on the input axes, so consecutive cells of
+    one device (other variants, launch shapes) reuse them. Seeded per input state, so every
+    backend's worker draws the same inputs."""
 
     def __init__(self, seed: int):
         self.seed = seed
@@ -92,7 +100,7 @@ class InputCache:
         key = (workload.name, state)
         if key != self._key:
             seed = [self.seed, zlib.crc32(repr(key).encode())]
-            self._value = None  # free the previous inputs before drawing new ones
+            self._key = self._value = None  # free the previous inputs before drawing new ones
             inputs = workload.make_inputs(cell.p, np.random.default_rng(seed))
             self._value = (inputs, workload.reference(cell.p, inputs), seed)
             self._key = key

@@ -52,3 +52,13 @@ def test_missing_run_names_the_valid_ones(tmp_path):
     run = results.start_run("c", 1, {}, {})
     with pytest.raises(GpgpuError, match=f"runs: {run}"):
         results.run(run + 5)
+
+
+def test_a_cell_that_failed_after_timing_keeps_no_performance_figure(tmp_path):
+    results = Results(tmp_path / "r.sqlite")
+    run = results.start_run("c", 1, {}, {})
+    failed = {**VERIFIED, "status": "failed", "reason": "verification failed after timing: drift"}
+    results.add_cell(run, CELL, failed, None)
+    row = sqlite3.connect(tmp_path / "r.sqlite").execute(
+        "SELECT median_s, gbps, own_gbps, samples, reason FROM cells").fetchone()
+    assert row[:4] == (None, None, None, None) and "drift" in row[4]

@@ -94,11 +94,17 @@ class Device:
         """Device memory shared by consecutive cells, made once (untimed setup): the ceilings'
         working set is gigabytes on a CPU, where first-touching it costs seconds per cell."""
         cache = self.__dict__.setdefault("_reused", {})
-        if key not in cache:
+        if key in cache:
+            cache[key] = cache.pop(key)  # most recently used last: evict from the front
+        else:
             while len(cache) >= keep:
                 cache.pop(next(iter(cache)))
             cache[key] = make()
         return cache[key]
+
+    def release_reused(self) -> None:
+        """Drop the shared memory (the worker calls this when the workload changes)."""
+        self.__dict__.pop("_reused", None)
 
 
 def wall_time(run: Callable[[], Any], synchronize: Callable[[], None]) -> float:

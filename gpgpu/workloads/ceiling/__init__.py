@@ -2,8 +2,9 @@
 
 read: a read-only float4 stream with several accumulators; copy: a float4 read + write stream
 (bytes counted both ways); fma: independent fused multiply-add chains in registers. Each is the
-best over a small sweep of its own launch shapes (`shape` axis), at a fixed working set of
-max(256 MiB, 4 x last-level cache), capped by the device's allocation limits (recorded).
+best over a small sweep of its own launch shapes, at a fixed working set of max(256 MiB,
+4 x last-level cache), capped by the device's largest buffer (GL: the storage-block limit); the
+size used is each ceiling cell's `n`.
 """
 
 from __future__ import annotations
@@ -92,11 +93,11 @@ def fma_reference(x: np.ndarray) -> np.ndarray:
     return total
 
 
-def working_set_bytes(info: DeviceInfo, backend_limit: int | None = None) -> tuple[int, str]:
+def working_set_bytes(info: DeviceInfo) -> tuple[int, str]:
     """max(256 MiB, 4 x LLC), rounded to a power of two, capped by what one buffer may hold."""
     want = max(256 * MIB, 4 * (info.llc_bytes or 0))
     want = 1 << (want - 1).bit_length()
-    caps = {"max allocation": info.max_alloc_bytes, "backend buffer limit": backend_limit,
+    caps = {"max allocation": info.max_alloc_bytes,
             "a quarter of device memory": (info.global_mem_bytes or 0) // 4 or None}
     cap_name, cap = min(((k, v) for k, v in caps.items() if v), key=lambda kv: kv[1],
                         default=(None, None))
@@ -105,9 +106,9 @@ def working_set_bytes(info: DeviceInfo, backend_limit: int | None = None) -> tup
     return want, "4x last-level cache" if want > 256 * MIB else "256 MiB floor"
 
 
-def cells_for(info: DeviceInfo, backend_limit: int | None = None) -> list[Cell]:
+def cells_for(info: DeviceInfo) -> list[Cell]:
     """The ceiling sweep of one device."""
-    nbytes, _ = working_set_bytes(info, backend_limit)
+    nbytes, _ = working_set_bytes(info)
     n = nbytes // 4
     cells = []
     for ls, ipt, access, width in SHAPES[info.kind]:
