@@ -61,39 +61,38 @@ def test_a_kernel_with_a_syntax_error_fails_its_cells_only(tmp_path):
     assert run["status"] == "complete"
 
 
+TREE_START = "    __local float scratch[LOCAL_SIZE];\n    const size_t base"
+
+
+def run_with_statement_in_tree(tmp_path: Path, statement: str, *extra: str) -> tuple[Path, dict]:
+    """Run tree-local and coarsened sums on OpenCL with `statement` injected at the start of
+    reduce_tree (pass 1 of tree-local only); coarsened shows whether the run went on."""
+    kernels = broken_kernels(tmp_path, lambda s: s.replace(
+        TREE_START, TREE_START.replace("\n", f"\n    {statement}\n", 1), 1))
+    db = tmp_path / "r.sqlite"
+    result = gpgpu("run", "--quick", "--no-ceilings", "--workload", "reduce", "--backend", "opencl",
+                   "--variant", "tree-local", "--variant", "coarsened", "--set", "op=sum", "--set", "n=2^12",
+                   "--set", "data=normal", "--set", "host_memory=copy", "--set", "access=strided",
+                   "--db", str(db), "--kernel-dir", str(kernels), *extra)
+    assert result.returncode == 0, result.stderr
+    return db, statuses(db)
+
+
 @needs_opencl
 def test_a_hanging_kernel_times_out_and_the_run_goes_on(tmp_path):
-    # pass 1 of the tree spins on a value it never sees: the worker is killed, a fresh one runs on
-    spin = "    __local float scratch[LOCAL_SIZE];\n    const size_t base"
-    hang = ("    __local float scratch[LOCAL_SIZE];\n"
-            "    while (partials[0] != 12345.0f) partials[1] = 0.0f;\n    const size_t base")
-    kernels = broken_kernels(tmp_path, lambda s: s.replace(spin, hang, 1))
-    db = tmp_path / "r.sqlite"
-    result = gpgpu("run", "--quick", "--no-ceilings", "--backend", "opencl", "--variant", "tree-local",
-                   "--variant", "coarsened", "--set", "op=sum", "--set", "n=2^12", "--set", "data=normal",
-                   "--set", "host_memory=copy", "--set", "access=strided",
-                   "--timeout", "8", "--db", str(db), "--kernel-dir", str(kernels))
-    assert result.returncode == 0, result.stderr
-    got = statuses(db)
+    # spins on a value it never sees: the worker is killed, a fresh one runs on
+    _, got = run_with_statement_in_tree(tmp_path, "while (partials[0] != 12345.0f) partials[1] = 0.0f;",
+                                        "--timeout", "8")
     assert got["opencl/tree-local"] == ["timeout"]
     assert "verified" in got["opencl/coarsened"]
 
 
 @needs_opencl
 def test_a_crashing_kernel_marks_its_cell_and_a_fresh_worker_goes_on(tmp_path):
-    # pass 1 of the tree writes through a null pointer: PoCL runs kernels in the worker's own
-    # threads, so the worker process dies with SIGSEGV mid-cell
-    start = "    __local float scratch[LOCAL_SIZE];\n    const size_t base"
-    crash = ("    __local float scratch[LOCAL_SIZE];\n"
-             "    if (n != 7u) ((__global volatile float*)0)[get_global_id(0)] = 1.0f;\n    const size_t base")
-    kernels = broken_kernels(tmp_path, lambda s: s.replace(start, crash, 1))
-    db = tmp_path / "r.sqlite"
-    result = gpgpu("run", "--quick", "--no-ceilings", "--backend", "opencl", "--variant", "tree-local",
-                   "--variant", "coarsened", "--set", "op=sum", "--set", "n=2^12", "--set", "data=normal",
-                   "--set", "host_memory=copy", "--set", "access=strided", "--workload", "reduce",
-                   "--db", str(db), "--kernel-dir", str(kernels))
-    assert result.returncode == 0, result.stderr
-    got = statuses(db)
+    # a write through a null pointer: PoCL runs kernels in the worker's own threads, so the
+    # worker process dies with SIGSEGV mid-cell
+    db, got = run_with_statement_in_tree(
+        tmp_path, "if (n != 7u) ((__global volatile float*)0)[get_global_id(0)] = 1.0f;")
     assert got["opencl/tree-local"] == ["crashed"]
     assert "verified" in got["opencl/coarsened"]
     reason = sqlite3.connect(db).execute("SELECT reason FROM cells WHERE status='crashed'").fetchone()[0]

@@ -27,6 +27,11 @@ class Plan:
     def global_size(self) -> int:
         return self.groups * self.local_size
 
+    def launch_shape(self) -> dict:
+        """What the check (serial_chain) and the results need to know about the launch."""
+        return {"global_size": self.global_size, "local_size": self.local_size, "groups": self.groups,
+                "partials": self.partials, "serial_chain": self.serial_chain}
+
 
 def plan(cell: Cell) -> Plan:
     p = cell.p

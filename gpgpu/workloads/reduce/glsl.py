@@ -7,7 +7,6 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
@@ -15,7 +14,7 @@ from gpgpu.workloads.reduce.geometry import (
     require_local_size,
     require_vector_width,
 )
-from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
+from gpgpu.workloads.reduce.host import kernel_launch, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.comp"
@@ -64,20 +63,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             device.barrier()  # pass 2 reads what pass 1 wrote
             finish.dispatch(1, {0: partials, 2: out}, n=pl.partials)
 
-    identity = IDENTITY[p["op"]]
-    reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
-
     report = device.kernel_report(pass1)
-    return Launch(
-        run=run,
-        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
-        reset=reset,
-        end_to_end=end_to_end(device, x, y, out, reset, run),
-        own_traffic=pl.own_traffic,
-        occupancy=occupancy.describe(info, pl.local_size, None, shared,
-                                     **{k: v for k, v in report.items() if k != "shared_bytes"}),
-        launch_shape={**_shape(pl), "dispatch": list(grid), "atomic": atomic},
-    )
+    return kernel_launch(device, cell, pl, x, y, out, run,
+                         occupancy.describe(info, pl.local_size, None, shared,
+                                            **{k: v for k, v in report.items() if k != "shared_bytes"}),
+                         dispatch=list(grid), atomic=atomic)
 
 
 def _atomic_kind(cell: Cell, pl: Plan, info) -> str | None:
@@ -88,11 +78,6 @@ def _atomic_kind(cell: Cell, pl: Plan, info) -> str | None:
     if cell.p["op"] in ("sum", "dot") and info.features.get("float_atomics"):
         return NATIVE_ADD
     return CAS_LOOP
-
-
-def _shape(pl: Plan) -> dict:
-    return {"global_size": pl.global_size, "local_size": pl.local_size, "groups": pl.groups,
-            "partials": pl.partials, "serial_chain": pl.serial_chain}
 
 
 IMPLEMENTATIONS = {name: setup for name in PASS1}

@@ -6,7 +6,6 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
@@ -15,7 +14,7 @@ from gpgpu.workloads.reduce.geometry import (
     require_vector_width,
     vector_width,
 )
-from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
+from gpgpu.workloads.reduce.host import kernel_launch, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
@@ -54,19 +53,10 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             return first
         return [first, finish(q, (pl.local_size,), (pl.local_size,), partials, out, np.uint32(pl.partials))]
 
-    identity = IDENTITY[p["op"]]
-    reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
-
-    return Launch(
-        run=run,
-        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
-        reset=reset,
-        end_to_end=end_to_end(device, x, y, out, reset, run),
-        own_traffic=pl.own_traffic,
-        occupancy=occupancy.describe(info, pl.local_size, report.get("registers"),
-                                     report["local_mem_bytes"], **_without(report, "registers")),
-        launch_shape=_shape(pl),
-    )
+    reported = {k: v for k, v in report.items() if k not in ("registers", "local_mem_bytes")}
+    return kernel_launch(device, cell, pl, x, y, out, run,
+                         occupancy.describe(info, pl.local_size, report.get("registers"),
+                                            report["local_mem_bytes"], **reported))
 
 
 def subgroup_mode(cell: Cell, device, pl: Plan) -> int:
@@ -78,15 +68,6 @@ def subgroup_mode(cell: Cell, device, pl: Plan) -> int:
             raise Skip(f"the PTX warp-shuffle reduction needs local_size % 32 == 0, got {pl.local_size}")
         return 2
     raise Skip(f"{device.info.name} has no cl_khr_subgroups")
-
-
-def _shape(pl: Plan) -> dict:
-    return {"global_size": pl.global_size, "local_size": pl.local_size, "groups": pl.groups,
-            "partials": pl.partials, "serial_chain": pl.serial_chain}
-
-
-def _without(report: dict, key: str) -> dict:
-    return {k: v for k, v in report.items() if k != key and k != "local_mem_bytes"}
 
 
 IMPLEMENTATIONS = {name: setup for name in PASS1}

@@ -15,9 +15,8 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size, require_vector_width
-from gpgpu.workloads.reduce.host import end_to_end, require_host_memory
+from gpgpu.workloads.reduce.host import end_to_end, kernel_launch, require_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 WARP_SIZE = 32
@@ -50,20 +49,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         for command in commands:
             command.launch()
 
-    reset = (lambda: device.fill(out, IDENTITY[p["op"]], 1)) if pl.partials == 0 else None
     block_dim = device.effective_block_dim(pl.local_size)
-    return Launch(
-        run=run,
-        outputs=lambda: {"result": device.download(out, (1,), np.float32)},
-        reset=reset,
-        end_to_end=end_to_end(device, x, y, out, reset, run),
-        own_traffic=pl.own_traffic,
-        occupancy=occupancy.describe(info, pl.local_size, None, _shared_bytes(cell, pl, block_dim),
-                                     block_dim=block_dim, shared_bytes_source="estimate"),
-        launch_shape={"global_size": pl.global_size, "local_size": pl.local_size,
-                      "block_dim": block_dim, "groups": pl.groups, "partials": pl.partials,
-                      "serial_chain": _serial_chain(cell, pl, block_dim)},
-    )
+    return kernel_launch(device, cell, pl, x, y, out, run,
+                         occupancy.describe(info, pl.local_size, None, _shared_bytes(cell, pl, block_dim),
+                                            block_dim=block_dim, shared_bytes_source="estimate"),
+                         block_dim=block_dim, serial_chain=_serial_chain(cell, pl, block_dim))
 
 
 def setup_library(cell: Cell, device, inputs: dict) -> Launch:
