@@ -29,10 +29,26 @@ def cases():
                     for weights in (("constant", "global", "compile-time") if kernel else (None,)):
                         for group in (("16x16", "32x8") if kernel else (None,)):
                             params = {"size": 64, "radius": radius, "data": data, "input": "random",
-                                      "host_memory": "copy",
-                                      "group": group, "weights": weights}
+                                      "pixel": "r32f", "host_memory": "copy",
+                                      "group": group, "weights": weights, "items_per_thread": 1}
                             yield pytest.param(slug, variant, params,
                                                id=f"{slug}-{variant}-r{radius}-{data}-{weights}-{group}")
+
+
+def storage_and_items_cases():
+    """RGBA float32 / uint8 storage and several pixels per work-item, on one group and weights mode."""
+    for slug in open_all():
+        backend = slug.split(":")[0]
+        for variant in BLUR.backend_variants(backend):
+            kernel = not BLUR.variant(variant).baseline
+            for pixel, items in (("rgba32f", 1), ("rgba8", 1), ("r32f", 4), ("rgba8", 2)):
+                if items > 1 and not kernel:
+                    continue
+                for radius in (1, 8):
+                    params = {"size": 64, "radius": radius, "data": "normal", "input": "random", "pixel": pixel,
+                              "host_memory": "copy", "group": "16x8" if kernel else None,
+                              "weights": "global" if kernel else None, "items_per_thread": items}
+                    yield pytest.param(slug, variant, params, id=f"{slug}-{variant}-r{radius}-{pixel}-ipt{items}")
 
 
 def run_cell(slug, variant, params):
@@ -42,7 +58,7 @@ def run_cell(slug, variant, params):
     return measure(cell, BLUR, open_all()[slug], inputs, BLUR.reference(cell.p, inputs), QUICK)
 
 
-@pytest.mark.parametrize("slug, variant, params", list(cases()))
+@pytest.mark.parametrize("slug, variant, params", list(cases()) + list(storage_and_items_cases()))
 def test_blur_matches_numpy(slug, variant, params):
     record = run_cell(slug, variant, params)
     assert record["status"] in ("verified", "skipped"), f"seed {SEED}: {record['reason']}"

@@ -1,8 +1,27 @@
 // Separable Gaussian blur, clamp-to-edge. Injected (-D): RADIUS, GROUP_X, GROUP_Y,
-// WEIGHTS_MODE (0 __constant, 1 __global, 2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only).
-// Images are row-major float32, width x height; indices are clamped, never read out of range.
+// WEIGHTS_MODE (0 __constant, 1 __global, 2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only),
+// CHANNELS (1: r32f, 4: interleaved RGBA), STORAGE_U8 (1: RGBA stored as uchar4), ITEMS (output
+// pixels per work-item along x), LANES (CHANNELS * ITEMS: 1, 2, 4, 8 or 16).
+// Images are row-major, width x height pixels; indices are clamped, never read out of range.
+// The stored image is read and written in its storage type; every intermediate (the row pass's
+// output, local tiles) is float, so uint8 is rounded once, at the final store (round to nearest
+// even, saturated).
 
 #define TAPS (2 * RADIUS + 1)
+#ifndef CHANNELS
+#define CHANNELS 1
+#endif
+#ifndef STORAGE_U8
+#define STORAGE_U8 0
+#endif
+#ifndef ITEMS
+#define ITEMS 1
+#endif
+#ifndef LANES
+#define LANES 1  /* CHANNELS * ITEMS, injected as one literal so it pastes into float##LANES */
+#endif
+#define CAT(a, b) a##b
+#define XCAT(a, b) CAT(a, b)
 
 #if WEIGHTS_MODE == 0
 #define WEIGHTS_PARAM __constant float* weights
@@ -18,91 +37,165 @@ __constant float compiled_weights[TAPS] = {WEIGHT_LIST};
 #endif
 #endif
 
+// One pixel's channels as float (pixel_t) and its float / stored access by pixel index.
+#if CHANNELS == 1
+typedef float pixel_t;
+#define MID_LOAD(p, i) ((p)[(i)])
+#define MID_STORE(p, i, v) ((p)[(i)] = (v))
+#define AS_FLOAT4(v) ((float4)((v), 0.0f, 0.0f, 1.0f))
+#define FROM_FLOAT4(v) ((v).x)
+#else
+typedef float4 pixel_t;
+#define MID_LOAD(p, i) vload4((i), (p))
+#define MID_STORE(p, i, v) vstore4((v), (i), (p))
+#define AS_FLOAT4(v) (v)
+#define FROM_FLOAT4(v) (v)
+#endif
+#if STORAGE_U8
+typedef uchar stored_t;
+#define PIX_LOAD(p, i) convert_float4(vload4((i), (p)))
+#define PIX_STORE(p, i, v) vstore4(convert_uchar4_sat_rte(v), (i), (p))
+#define IMAGE_SCALE 255.0f  /* UNORM_INT8 images read as value / 255 */
+#else
+typedef float stored_t;
+#define PIX_LOAD(p, i) MID_LOAD(p, i)
+#define PIX_STORE(p, i, v) MID_STORE(p, i, v)
+#define IMAGE_SCALE 1.0f
+#endif
+
+// ITEMS neighbouring pixels as one vector of LANES floats: the interior path of a work-item,
+// loaded and stored at any element offset (vloadn(0, p + offset)), so CPUs get explicit SIMD.
+#if LANES > 1
+typedef XCAT(float, LANES) lanes_t;
+#define VLOAD_MID(p) XCAT(vload, LANES)(0, (p))
+#define VSTORE_MID(v, p) XCAT(vstore, LANES)((v), 0, (p))
+#else
+typedef float lanes_t;
+#define VLOAD_MID(p) (*(p))
+#define VSTORE_MID(v, p) (*(p) = (v))
+#endif
+#if STORAGE_U8
+#define VLOAD_STORED(p) XCAT(convert_float, LANES)(XCAT(vload, LANES)(0, (p)))
+#define VSTORE_STORED(v, p) XCAT(vstore, LANES)(XCAT(XCAT(convert_uchar, LANES), _sat_rte)(v), 0, (p))
+#else
+#define VLOAD_STORED(p) VLOAD_MID(p)
+#define VSTORE_STORED(v, p) VSTORE_MID(v, p)
+#endif
+
 inline int clamp_index(int i, int n) { return clamp(i, 0, n - 1); }
+
+// Whether the ITEMS outputs from x0 read only in-range columns (the unclamped vector path).
+inline bool row_interior(int x0, int width) { return x0 >= RADIUS && x0 + ITEMS - 1 + RADIUS < width; }
 
 // direct-2d: every output reads (2r+1)^2 taps of the input, weights as an outer product.
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_direct(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_direct(const __global stored_t* src, __global stored_t* dst, WEIGHTS_PARAM,
                  const int width, const int height) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= width || y >= height) return;
-    float total = 0.0f;
-    for (int j = 0; j < TAPS; ++j) {
-        const int yy = clamp_index(y + j - RADIUS, height);
-        float row = 0.0f;
-        for (int i = 0; i < TAPS; ++i)
-            row += WEIGHT(i) * src[yy * width + clamp_index(x + i - RADIUS, width)];
-        total += WEIGHT(j) * row;
+    const int x0 = get_global_id(0) * ITEMS, y = get_global_id(1);
+    if (x0 >= width || y >= height) return;
+    if (row_interior(x0, width)) {
+        lanes_t total = (lanes_t)(0.0f);
+        for (int j = 0; j < TAPS; ++j) {
+            const __global stored_t* line = src + (size_t)clamp_index(y + j - RADIUS, height) * width * CHANNELS;
+            lanes_t row = (lanes_t)(0.0f);
+            for (int i = 0; i < TAPS; ++i) row += WEIGHT(i) * VLOAD_STORED(line + (x0 + i - RADIUS) * CHANNELS);
+            total += WEIGHT(j) * row;
+        }
+        VSTORE_STORED(total, dst + ((size_t)y * width + x0) * CHANNELS);
+        return;
     }
-    dst[y * width + x] = total;
+    for (int x = x0; x < min(x0 + ITEMS, width); ++x) {
+        pixel_t total = (pixel_t)(0.0f);
+        for (int j = 0; j < TAPS; ++j) {
+            const __global stored_t* line = src + (size_t)clamp_index(y + j - RADIUS, height) * width * CHANNELS;
+            pixel_t row = (pixel_t)(0.0f);
+            for (int i = 0; i < TAPS; ++i) row += WEIGHT(i) * PIX_LOAD(line, clamp_index(x + i - RADIUS, width));
+            total += WEIGHT(j) * row;
+        }
+        PIX_STORE(dst, (size_t)y * width + x, total);
+    }
 }
 
-// separable-global: row pass, then column pass, each straight from global memory.
+// separable-global: row pass, then column pass, each straight from global memory; the float
+// intermediate image between them.
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_rows(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_rows(const __global stored_t* src, __global float* dst, WEIGHTS_PARAM,
                const int width, const int height) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= width || y >= height) return;
-    const __global float* row = src + y * width;
-    float total = 0.0f;
-    if (x >= RADIUS && x + RADIUS < width) {  // interior: no clamping, so CPUs vectorise (3x on PoCL)
-        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * row[x + i - RADIUS];
-    } else {
-        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * row[clamp_index(x + i - RADIUS, width)];
+    const int x0 = get_global_id(0) * ITEMS, y = get_global_id(1);
+    if (x0 >= width || y >= height) return;
+    const __global stored_t* row = src + (size_t)y * width * CHANNELS;
+    __global float* out = dst + (size_t)y * width * CHANNELS;
+    if (row_interior(x0, width)) {  // interior: no clamping, so CPUs vectorise (3x on PoCL)
+        lanes_t total = (lanes_t)(0.0f);
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * VLOAD_STORED(row + (x0 + i - RADIUS) * CHANNELS);
+        VSTORE_MID(total, out + x0 * CHANNELS);
+        return;
     }
-    dst[y * width + x] = total;
+    for (int x = x0; x < min(x0 + ITEMS, width); ++x) {
+        pixel_t total = (pixel_t)(0.0f);
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * PIX_LOAD(row, clamp_index(x + i - RADIUS, width));
+        MID_STORE(out, x, total);
+    }
 }
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_columns(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_columns(const __global float* src, __global stored_t* dst, WEIGHTS_PARAM,
                   const int width, const int height) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= width || y >= height) return;
-    float total = 0.0f;
-    if (y >= RADIUS && y + RADIUS < height) {  // interior: the same taps, same order, unclamped
-        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[(y + j - RADIUS) * width + x];
-    } else {
-        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[clamp_index(y + j - RADIUS, height) * width + x];
+    const int x0 = get_global_id(0) * ITEMS, y = get_global_id(1);
+    if (x0 >= width || y >= height) return;
+    if (x0 + ITEMS <= width) {  // whole vector in range; only the row index is clamped
+        lanes_t total = (lanes_t)(0.0f);
+        for (int j = 0; j < TAPS; ++j)
+            total += WEIGHT(j) * VLOAD_MID(src + ((size_t)clamp_index(y + j - RADIUS, height) * width + x0) * CHANNELS);
+        VSTORE_STORED(total, dst + ((size_t)y * width + x0) * CHANNELS);
+        return;
     }
-    dst[y * width + x] = total;
+    for (int x = x0; x < width; ++x) {
+        pixel_t total = (pixel_t)(0.0f);
+        for (int j = 0; j < TAPS; ++j)
+            total += WEIGHT(j) * MID_LOAD(src, (size_t)clamp_index(y + j - RADIUS, height) * width + x);
+        PIX_STORE(dst, (size_t)y * width + x, total);
+    }
 }
 
-// separable-local: each pass stages a tile plus its apron (clamped) in local memory first.
+// separable-local: each pass stages a tile plus its apron (clamped) in local memory first
+// (one pixel per work-item).
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_rows_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_rows_local(const __global stored_t* src, __global float* dst, WEIGHTS_PARAM,
                      const int width, const int height) {
-    __local float tile[GROUP_Y][GROUP_X + 2 * RADIUS];
+    __local pixel_t tile[GROUP_Y][GROUP_X + 2 * RADIUS];
     const int lx = get_local_id(0), ly = get_local_id(1);
     const int x0 = get_group_id(0) * GROUP_X - RADIUS;
     const int y = min((int)get_global_id(1), height - 1);
     for (int i = lx; i < GROUP_X + 2 * RADIUS; i += GROUP_X)
-        tile[ly][i] = src[y * width + clamp_index(x0 + i, width)];
+        tile[ly][i] = PIX_LOAD(src, (size_t)y * width + clamp_index(x0 + i, width));
     barrier(CLK_LOCAL_MEM_FENCE);
     const int x = get_global_id(0);
     if (x >= width || get_global_id(1) >= (size_t)height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[ly][lx + i];
-    dst[y * width + x] = total;
+    MID_STORE(dst, (size_t)y * width + x, total);
 }
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_columns_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_columns_local(const __global float* src, __global stored_t* dst, WEIGHTS_PARAM,
                         const int width, const int height) {
-    __local float tile[GROUP_Y + 2 * RADIUS][GROUP_X];
+    __local pixel_t tile[GROUP_Y + 2 * RADIUS][GROUP_X];
     const int lx = get_local_id(0), ly = get_local_id(1);
     const int y0 = get_group_id(1) * GROUP_Y - RADIUS;
     const int x = min((int)get_global_id(0), width - 1);
     for (int j = ly; j < GROUP_Y + 2 * RADIUS; j += GROUP_Y)
-        tile[j][lx] = src[clamp_index(y0 + j, height) * width + x];
+        tile[j][lx] = MID_LOAD(src, (size_t)clamp_index(y0 + j, height) * width + x);
     barrier(CLK_LOCAL_MEM_FENCE);
     const int y = get_global_id(1);
     if (get_global_id(0) >= (size_t)width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * tile[ly + j][lx];
-    dst[y * width + x] = total;
+    PIX_STORE(dst, (size_t)y * width + x, total);
 }
 
 // image: both passes sample through the texture unit, clamp-to-edge, nearest, pixel coordinates.
+// The row pass writes a float image (CL_R or CL_RGBA, CL_FLOAT); the column pass the stored buffer.
 __constant sampler_t clamp_nearest = CLK_NORMALIZED_COORDS_FALSE | CLK_ADDRESS_CLAMP_TO_EDGE |
                                      CLK_FILTER_NEAREST;
 
@@ -111,21 +204,21 @@ void blur_rows_image(__read_only image2d_t src, __write_only image2d_t dst, WEIG
                      const int width, const int height) {
     const int x = get_global_id(0), y = get_global_id(1);
     if (x >= width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int i = 0; i < TAPS; ++i)
-        total += WEIGHT(i) * read_imagef(src, clamp_nearest, (int2)(x + i - RADIUS, y)).x;
-    write_imagef(dst, (int2)(x, y), (float4)(total, 0.0f, 0.0f, 1.0f));
+        total += WEIGHT(i) * FROM_FLOAT4(read_imagef(src, clamp_nearest, (int2)(x + i - RADIUS, y)));
+    write_imagef(dst, (int2)(x, y), AS_FLOAT4(total));
 }
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_columns_image(__read_only image2d_t src, __global float* dst, WEIGHTS_PARAM,
+void blur_columns_image(__read_only image2d_t src, __global stored_t* dst, WEIGHTS_PARAM,
                         const int width, const int height) {
     const int x = get_global_id(0), y = get_global_id(1);
     if (x >= width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int j = 0; j < TAPS; ++j)
-        total += WEIGHT(j) * read_imagef(src, clamp_nearest, (int2)(x, y + j - RADIUS)).x;
-    dst[y * width + x] = total;
+        total += WEIGHT(j) * FROM_FLOAT4(read_imagef(src, clamp_nearest, (int2)(x, y + j - RADIUS)));
+    PIX_STORE(dst, (size_t)y * width + x, total * IMAGE_SCALE);
 }
 
 // linear-sampling: pairs of taps merged into one bilinear fetch at a fractional offset (Rakos):
@@ -154,25 +247,25 @@ void blur_rows_linear(__read_only image2d_t src, __write_only image2d_t dst, TAP
                       const int width, const int height) {
     const int x = get_global_id(0), y = get_global_id(1);
     if (x >= width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int k = 0; k < MERGED; ++k) {
         const float2 tap = MERGED_TAP(k);
-        total += tap.y * read_imagef(src, clamp_linear, (float2)(x + 0.5f + tap.x, y + 0.5f)).x;
+        total += tap.y * FROM_FLOAT4(read_imagef(src, clamp_linear, (float2)(x + 0.5f + tap.x, y + 0.5f)));
     }
-    write_imagef(dst, (int2)(x, y), (float4)(total, 0.0f, 0.0f, 1.0f));
+    write_imagef(dst, (int2)(x, y), AS_FLOAT4(total));
 }
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_columns_linear(__read_only image2d_t src, __global float* dst, TAPS_PARAM,
+void blur_columns_linear(__read_only image2d_t src, __global stored_t* dst, TAPS_PARAM,
                          const int width, const int height) {
     const int x = get_global_id(0), y = get_global_id(1);
     if (x >= width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int k = 0; k < MERGED; ++k) {
         const float2 tap = MERGED_TAP(k);
-        total += tap.y * read_imagef(src, clamp_linear, (float2)(x + 0.5f, y + 0.5f + tap.x)).x;
+        total += tap.y * FROM_FLOAT4(read_imagef(src, clamp_linear, (float2)(x + 0.5f, y + 0.5f + tap.x)));
     }
-    dst[y * width + x] = total;
+    PIX_STORE(dst, (size_t)y * width + x, total * IMAGE_SCALE);
 }
 #endif
 
@@ -183,25 +276,25 @@ void blur_columns_linear(__read_only image2d_t src, __global float* dst, TAPS_PA
 #define FUSED_H (GROUP_Y + 2 * RADIUS)
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
-void blur_fused_local(const __global float* src, __global float* dst, WEIGHTS_PARAM,
+void blur_fused_local(const __global stored_t* src, __global stored_t* dst, WEIGHTS_PARAM,
                       const int width, const int height) {
-    __local float tile[FUSED_H][FUSED_W];
-    __local float rows[FUSED_H][GROUP_X];
+    __local pixel_t tile[FUSED_H][FUSED_W];
+    __local pixel_t rows[FUSED_H][GROUP_X];
     const int lx = get_local_id(0), ly = get_local_id(1);
     const int x0 = get_group_id(0) * GROUP_X - RADIUS, y0 = get_group_id(1) * GROUP_Y - RADIUS;
     for (int j = ly; j < FUSED_H; j += GROUP_Y)
         for (int i = lx; i < FUSED_W; i += GROUP_X)
-            tile[j][i] = src[clamp_index(y0 + j, height) * width + clamp_index(x0 + i, width)];
+            tile[j][i] = PIX_LOAD(src, (size_t)clamp_index(y0 + j, height) * width + clamp_index(x0 + i, width));
     barrier(CLK_LOCAL_MEM_FENCE);
     for (int j = ly; j < FUSED_H; j += GROUP_Y) {
-        float total = 0.0f;
+        pixel_t total = (pixel_t)(0.0f);
         for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[j][lx + i];
         rows[j][lx] = total;
     }
     barrier(CLK_LOCAL_MEM_FENCE);
     const int x = get_global_id(0), y = get_global_id(1);
     if (x >= width || y >= height) return;
-    float total = 0.0f;
+    pixel_t total = (pixel_t)(0.0f);
     for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx];
-    dst[y * width + x] = total;
+    PIX_STORE(dst, (size_t)y * width + x, total);
 }

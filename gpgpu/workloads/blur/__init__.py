@@ -1,4 +1,9 @@
-"""`blur`: separable Gaussian blur of single-channel float32 images, clamp-to-edge boundary.
+"""`blur`: separable Gaussian blur, clamp-to-edge boundary, of single-channel float32 (`pixel=r32f`)
+or interleaved RGBA images stored as float32 (`rgba32f`) or uint8 (`rgba8`).
+
+RGBA: every channel, alpha included, is blurred as stored (no colour-space conversion, no
+premultiplication) and written back in its storage type; uint8 results are rounded to nearest and
+saturated, and pass within 1 LSB of the float64 reference (each API rounds its own way).
 
 Weights: radius r (1..32), sigma = r / 3, w_k = exp(-k^2 / (2 sigma^2)) normalised in float64.
 The `data=integer` case uses integer images (0..15) and integer triangle weights (r + 1 - |k|),
@@ -20,6 +25,10 @@ from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 
 GROUPS = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32")
 WEIGHT_SPACES = ("constant", "global", "compile-time")
+PIXELS = ("r32f", "rgba32f", "rgba8")
+CHANNELS = {"r32f": 1, "rgba32f": 4, "rgba8": 4}
+STORED_BYTES = {"r32f": 4, "rgba32f": 16, "rgba8": 4}  # per pixel
+UINT8_TOLERANCE = 1.0  # 1 LSB: rounding of the last step differs per API
 
 AXES = [
     Axis("size", "pow2", (1024,), minimum=2**6, maximum=2**13, help="image side in pixels (square)"),
@@ -28,25 +37,31 @@ AXES = [
          help="normal: uniform [0, 1) image, Gaussian weights; integer: exact integer image and weights"),
     Axis("input", "file", ("random",), choices=("random",),
          help="random, or an image file (first channel, centre-cropped or edge-padded to size)"),
+    Axis("pixel", "str", ("r32f",), choices=PIXELS,
+         help="storage: r32f single-channel float32, rgba32f / rgba8 interleaved RGBA float32 / uint8"),
     Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
     Axis("group", "str", ("16x16",), choices=GROUPS, help="work-group shape, width x height"),
     Axis("weights", "str", ("constant",), choices=WEIGHT_SPACES,
          help="where the weights live: constant memory / UBO, a global buffer, or compile-time constants"),
+    Axis("items_per_thread", "int", (1,), minimum=1, maximum=16,
+         help="consecutive output pixels along x each work-item writes (the group covers width x items)"),
 ]
 
+LAUNCH_AXES = ("group", "weights", "items_per_thread")
+
 VARIANTS = [
-    Variant("direct-2d", "(2r+1)^2 taps straight from global memory", ("group", "weights")),
+    Variant("direct-2d", "(2r+1)^2 taps straight from global memory", LAUNCH_AXES),
     Variant("separable-global", "row pass then column pass, intermediate image in global memory",
-            ("group", "weights")),
+            LAUNCH_AXES),
     Variant("separable-local", "each pass loads a tile plus its apron into local/shared memory",
-            ("group", "weights")),
+            LAUNCH_AXES),
     Variant("fused-local", "one kernel: tile plus apron on all sides in local memory, row pass into "
-            "a second local array, then the column pass; no intermediate image", ("group", "weights")),
+            "a second local array, then the column pass; no intermediate image", LAUNCH_AXES),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
-            "clamp-to-edge sampling", ("group", "weights")),
+            "clamp-to-edge sampling", LAUNCH_AXES),
     Variant("linear-sampling", "image passes with pairs of taps merged into one bilinear fetch "
             "(half the fetches; tolerance 1e-3 of the image range: GPUs filter with 8-bit fractions)",
-            ("group", "weights")),
+            LAUNCH_AXES),
     Variant("library", "the library call: NumPy float32 separable passes, jax (edge-padded input, "
             "'valid' convolution)", baseline=True),
 ]
@@ -65,7 +80,10 @@ def integer_weights(radius: int) -> np.ndarray:
 
 
 def separable_reference(image: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """float64 row pass then column pass on an edge-padded image (clamp to edge)."""
+    """float64 row pass then column pass on an edge-padded image (clamp to edge); an RGBA image
+    (height, width, 4) is blurred channel by channel."""
+    if image.ndim == 3:
+        return np.stack([separable_reference(image[:, :, c], weights) for c in range(image.shape[2])], axis=2)
     r = len(weights) // 2
     h, w = image.shape
     padded = np.pad(image.astype(np.float64), ((0, 0), (r, r)), mode="edge")
@@ -74,19 +92,31 @@ def separable_reference(image: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return sum(weights[k] * padded[k:k + h, :] for k in range(2 * r + 1))
 
 
-def image_from_file(path: str, side: int, integer: bool) -> np.ndarray:
-    """The file's first channel as stored values (no colour conversion), centre-cropped or
-    edge-padded to side x side; for the exact integer case quantised to 0..15."""
+def image_from_file(path: str, side: int, integer: bool, pixel: str = "r32f") -> np.ndarray:
+    """The file's stored values (no colour conversion), centre-cropped or edge-padded to
+    side x side: its first channel for r32f, RGBA for the others (grey replicated, a missing
+    alpha opaque); rgba8 as 0..255 integers, the exact integer case quantised to 0..15."""
     from gpgpu import imageio
 
-    channel = imageio.read(path).pixels[:, :, 0]
-    rows = _fit(channel.shape[0], side)
-    cols = _fit(channel.shape[1], side)
-    fitted = np.pad(channel[rows[0]:rows[1], cols[0]:cols[1]],
-                    ((0, max(0, side - channel.shape[0])), (0, max(0, side - channel.shape[1]))), mode="edge")
+    pixels = imageio.read(path).pixels
+    rows = _fit(pixels.shape[0], side)
+    cols = _fit(pixels.shape[1], side)
+    pad = ((0, max(0, side - pixels.shape[0])), (0, max(0, side - pixels.shape[1])), (0, 0))
+    fitted = np.pad(pixels[rows[0]:rows[1], cols[0]:cols[1]], pad, mode="edge")
+    fitted = fitted[:, :, 0] if pixel == "r32f" else as_rgba(fitted)
     if integer:
         fitted = np.round(fitted * 15)
+    if pixel == "rgba8":
+        return np.ascontiguousarray(np.clip(np.round(fitted * 255), 0, 255), dtype=np.uint8)
     return np.ascontiguousarray(fitted, dtype=np.float32)
+
+
+def as_rgba(pixels: np.ndarray) -> np.ndarray:
+    """(h, w, c) -> (h, w, 4): grey replicated to RGB, an absent alpha set to 1."""
+    c = pixels.shape[2]
+    rgb = np.repeat(pixels[:, :, :1], 3, axis=2) if c < 3 else pixels[:, :, :3]
+    alpha = pixels[:, :, 3:4] if c >= 4 else (pixels[:, :, 1:2] if c == 2 else np.ones_like(pixels[:, :, :1]))
+    return np.concatenate([rgb, alpha], axis=2)
 
 
 def _fit(length: int, side: int) -> tuple[int, int]:
@@ -101,17 +131,23 @@ def parse_group(text: str) -> tuple[int, int]:
 
 class Blur(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        side, r = params["size"], params["radius"]
+        side, r, pixel = params["size"], params["radius"], params.get("pixel", "r32f")
+        shape = (side, side) if pixel == "r32f" else (side, side, 4)
         if params["data"] == "integer":
             if 15 * (r + 1) ** 4 >= 2**24:
                 raise Skip(f"integer-exact blur needs 15 (r+1)^4 < 2^24; radius {r} is too large")
-            image = rng.integers(0, 16, (side, side)).astype(np.float32)
+            if pixel == "rgba8":
+                raise Skip("data=integer uses unnormalised weights whose sums overflow uint8 storage; "
+                           "use pixel=r32f or rgba32f")
+            image = rng.integers(0, 16, shape).astype(np.float32)
             weights = integer_weights(r)
         else:
-            image = rng.random((side, side), dtype=np.float32)
+            image = rng.random(shape, dtype=np.float32)
             weights = gaussian_weights(r)
         if params.get("input", "random") != "random":
-            image = image_from_file(params["input"], side, integer=params["data"] == "integer")
+            image = image_from_file(params["input"], side, integer=params["data"] == "integer", pixel=pixel)
+        elif pixel == "rgba8":
+            image = rng.integers(0, 256, shape).astype(np.uint8)
         return {"image": image, "weights": weights.astype(np.float32), "weights64": weights}
 
     def reference(self, params: dict, inputs: dict) -> dict:
@@ -121,6 +157,9 @@ class Blur(Workload):
               launch_shape: dict | None = None) -> Check:
         got = np.asarray(outputs["image"], dtype=np.float64)
         want = reference["image"]
+        if np.asarray(outputs["image"]).dtype != inputs["image"].dtype:
+            return Check(False, math.inf, math.inf, 0.0,
+                         f"stored as {np.asarray(outputs['image']).dtype}, want {inputs['image'].dtype}")
         if got.shape != want.shape:
             return Check(False, math.inf, math.inf, 0.0, f"shape {got.shape}, want {want.shape}")
         if not np.all(np.isfinite(got)):
@@ -138,6 +177,10 @@ class Blur(Workload):
         if cell.p["data"] == "integer":
             ok = max_err == 0
             return Check(ok, max_err, rel, 0.0, f"exact: interior {inner_max:g}, border {border_max:g}")
+        if cell.p.get("pixel") == "rgba8":
+            ok = max_err <= UINT8_TOLERANCE
+            return Check(ok, max_err, rel, UINT8_TOLERANCE, f"uint8 within 1 LSB: interior {inner_max:.3g}, "
+                                                            f"border {border_max:.3g}")
         taps = (launch_shape or {}).get("serial_chain", 2 * (2 * r + 1))
         tol = (taps + 4) * 2.0**-24 * float(np.abs(inputs["image"]).max())
         # hardware bilinear filtering keeps 8 fractional bits of the tap position
@@ -146,19 +189,23 @@ class Blur(Workload):
         return Check(ok, max_err, rel, tol, f"interior {inner_max:.3g}, border {border_max:.3g}")
 
     def traffic(self, cell: Cell) -> Traffic:
+        """Compulsory traffic: the image read once and written once, in its storage type."""
+        pixel = cell.p.get("pixel", "r32f")
         pixels = cell.p["size"] ** 2
         taps = 2 * cell.p["radius"] + 1
         flops = 2 * taps * taps * pixels if cell.variant == "direct-2d" else 4 * taps * pixels
-        return Traffic(bytes_read=4 * pixels, bytes_written=4 * pixels, flops=flops, kind="copy")
+        flops *= CHANNELS[pixel]
+        stored = STORED_BYTES[pixel] * pixels
+        return Traffic(bytes_read=stored, bytes_written=stored, flops=flops, kind="copy")
 
 
 def own_traffic(cell: Cell) -> Traffic:
-    """The variant's own model: separable passes move the intermediate image out and back."""
-    pixels = cell.p["size"] ** 2
+    """The variant's own model: separable passes also write and re-read a float32 intermediate."""
     compulsory = WORKLOAD.traffic(cell)
     if cell.variant in ("direct-2d", "fused-local"):
         return compulsory  # tile overlap is re-read through caches, not counted
-    return Traffic(8 * pixels, 8 * pixels, compulsory.flops, kind="copy")
+    middle = 4 * CHANNELS[cell.p.get("pixel", "r32f")] * cell.p["size"] ** 2
+    return Traffic(compulsory.bytes_read + middle, compulsory.bytes_written + middle, compulsory.flops, kind="copy")
 
 
 def merged_taps(weights: np.ndarray) -> np.ndarray:
@@ -188,9 +235,9 @@ def serial_chain(cell: Cell) -> int:
 
 WORKLOAD = Blur(
     "blur",
-    "separable Gaussian blur, clamp-to-edge, float32 single channel",
+    "separable Gaussian blur, clamp-to-edge, float32 single channel or RGBA float32 / uint8",
     AXES,
-    problem_axes=("size", "radius", "data", "input", "host_memory"),
+    problem_axes=("size", "radius", "data", "input", "pixel", "host_memory"),
     variants=VARIANTS,
-    input_axes=("size", "radius", "data", "input"),
+    input_axes=("size", "radius", "data", "input", "pixel"),
 )

@@ -15,6 +15,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     from cupyx.scipy import ndimage
 
     r = cell.p["radius"]
+    sigma = (r / 3.0, r / 3.0, 0.0)[:inputs["image"].ndim]  # RGBA: the image axes only
     with cp.cuda.Device(device.index):
         image = cp.asarray(inputs["image"])
         weights = cp.asarray(inputs["weights"])
@@ -31,7 +32,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
         def run():
             with cp.cuda.Device(device.index):
-                box["image"] = ndimage.gaussian_filter(image, r / 3.0, mode="nearest", truncate=3.0)
+                blurred = ndimage.gaussian_filter(image, sigma, mode="nearest", truncate=3.0, output=cp.float32)
+                box["image"] = (cp.clip(cp.rint(blurred), 0, 255).astype(cp.uint8)
+                                if image.dtype == cp.uint8 else blurred)
 
     return Launch(run=run, outputs=lambda: {"image": cp.asnumpy(box["image"])},
                   launch_shape={"call": call, "serial_chain": serial_chain(cell)})

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import parse_group
+from gpgpu.workloads.blur import CHANNELS, parse_group
 from gpgpu.workloads.spec import Cell
 
 WEIGHTS_MODE = {"constant": 0, "global": 1, "compile-time": 2}
@@ -23,22 +23,28 @@ def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) 
     return gx, gy
 
 
-def grid(cell: Cell, gx: int, gy: int) -> tuple[int, int]:
-    """Work-groups along x and y covering the image (edge groups are partly idle)."""
+def grid(cell: Cell, gx: int, gy: int, items: int = 1) -> tuple[int, int]:
+    """Work-groups along x and y covering the image, `items` pixels along x per work-item (edge
+    groups are partly idle)."""
     side = cell.p["size"]
-    return math.ceil(side / gx), math.ceil(side / gy)
+    return math.ceil(math.ceil(side / items) / gx), math.ceil(side / gy)
+
+
+def pixel_bytes(cell: Cell) -> int:
+    """Bytes of one pixel in a float local tile (a float, or a float4 for RGBA)."""
+    return 4 * CHANNELS[cell.p.get("pixel", "r32f")]
 
 
 def local_tile_bytes(cell: Cell, gx: int, gy: int) -> int:
     """Local memory the larger of the two separable-local tiles needs."""
     r = cell.p["radius"]
-    return 4 * max(gy * (gx + 2 * r), (gy + 2 * r) * gx)
+    return pixel_bytes(cell) * max(gy * (gx + 2 * r), (gy + 2 * r) * gx)
 
 
 def fused_tile_bytes(cell: Cell, gx: int, gy: int) -> int:
     """fused-local: the tile with a four-sided apron plus the row-blurred band."""
     r = cell.p["radius"]
-    return 4 * ((gy + 2 * r) * (gx + 2 * r) + (gy + 2 * r) * gx)
+    return pixel_bytes(cell) * ((gy + 2 * r) * (gx + 2 * r) + (gy + 2 * r) * gx)
 
 
 def require_local_memory(cell: Cell, gx: int, gy: int, limit: int | None) -> int:
@@ -56,3 +62,20 @@ def defines(cell: Cell, weights: np.ndarray, gx: int, gy: int) -> dict[str, obje
         # repr of a float32 round-trips exactly, so the compiled constants equal the buffer
         out["WEIGHT_LIST"] = ",".join(f"{float(w)!r}f" for w in weights.astype(np.float32))
     return out
+
+
+def require_pixel(cell: Cell, implemented: tuple[str, ...], where: str) -> str:
+    """The cell's pixel storage, or a Skip naming what this implementation offers."""
+    pixel = cell.p.get("pixel", "r32f")
+    if pixel not in implemented:
+        raise Skip(f"pixel={pixel} is not implemented in {where} (implemented: {', '.join(implemented)})")
+    return pixel
+
+
+def items_per_thread(cell: Cell, implemented: tuple[str, ...], where: str) -> int:
+    """The cell's items per work-item, or a Skip when this variant writes one pixel per item."""
+    items = cell.p.get("items_per_thread", 1)
+    if items != 1 and cell.variant not in implemented:
+        raise Skip(f"items_per_thread={items}: {where} {cell.variant} writes one pixel per work-item "
+                   f"(items per work-item in: {', '.join(implemented) or 'none'})")
+    return items

@@ -6,8 +6,15 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import merged_taps, own_traffic, serial_chain
-from gpgpu.workloads.blur.geometry import defines, grid, group_shape, require_local_memory
+from gpgpu.workloads.blur import CHANNELS, PIXELS, merged_taps, own_traffic, serial_chain
+from gpgpu.workloads.blur.geometry import (
+    defines,
+    grid,
+    group_shape,
+    items_per_thread,
+    require_local_memory,
+    require_pixel,
+)
 from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -18,19 +25,23 @@ PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
 IMAGE_VARIANTS = ("image", "linear-sampling")
+VECTOR_VARIANTS = ("direct-2d", "separable-global")  # several pixels per work-item, as one vector
+VECTOR_LANES = (1, 2, 4, 8, 16)  # OpenCL C vector widths
 FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     info, side = device.info, cell.p["size"]
     require_host_memory(cell, device)
+    pixel = require_pixel(cell, PIXELS, "OpenCL C")
+    items = _items(cell)
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
     uses_local = cell.variant in ("separable-local", "fused-local")
     shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if uses_local else 0
     if cell.variant in IMAGE_VARIANTS and not info.features.get("images"):
         raise Skip(f"{info.name} has no image support")
     taps = _taps(cell, inputs)
-    built = device.build(KERNEL_FILE, _defines(cell, inputs, taps, gx, gy))
+    built = device.build(KERNEL_FILE, _defines(cell, inputs, taps, gx, gy, items))
     kernels = [built.kernel(name) for name in PASSES[cell.variant]]
     reports = [device.kernel_report(built, name) for name in PASSES[cell.variant]]
     for report in reports:
@@ -42,10 +53,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     else:
         src = device.input_buffer(inputs["image"], cell.p["host_memory"])
     weights = device.input_buffer(taps, "copy")
-    out = device.empty((side, side), np.float32)
-    device.fill(out, np.nan, side * side)
+    image = inputs["image"]
+    out = device.empty(image.shape, image.dtype)
+    device.fill(out, np.nan, image.nbytes // 4)  # poisoned: NaN floats, a fixed byte pattern for uint8
     middle = _intermediate(device, cell, side)
-    bx, by = grid(cell, gx, gy)
+    bx, by = grid(cell, gx, gy, items)
     global_size, local_size, q = (bx * gx, by * gy), (gx, gy), device.queue
     dims = (np.int32(side), np.int32(side))
 
@@ -58,17 +70,17 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     def end_to_end():
         src.upload()
         run()
-        device.download(out, (side, side), np.float32)
+        device.download(out, image.shape, image.dtype)
 
     return Launch(
         run=run,
-        outputs=lambda: {"image": device.download(out, (side, side), np.float32)},
+        outputs=lambda: {"image": device.download(out, image.shape, image.dtype)},
         end_to_end=end_to_end,
         own_traffic=own_traffic(cell),
         occupancy=occupancy.describe(info, gx * gy, reports[0].get("registers"), shared,
                                      kernel=reports[0]["kernel"]),
         launch_shape={"global_size": list(global_size), "local_size": list(local_size),
-                      "serial_chain": serial_chain(cell),
+                      "items_per_thread": items, "pixel": pixel, "serial_chain": serial_chain(cell),
                       **({"filter_tolerance": FILTER_TOLERANCE, "fetches_per_pass": len(taps)}
                          if cell.variant == "linear-sampling" else {})},
     )
@@ -83,8 +95,21 @@ def _taps(cell: Cell, inputs: dict) -> np.ndarray:
     return merged_taps(inputs["weights64"]).astype(np.float32)
 
 
-def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int) -> dict:
+def _items(cell: Cell) -> int:
+    """Pixels per work-item: the vector variants take a whole OpenCL vector of them."""
+    items = items_per_thread(cell, VECTOR_VARIANTS, "OpenCL C")
+    lanes = items * CHANNELS[cell.p["pixel"]]
+    if lanes not in VECTOR_LANES:
+        raise Skip(f"items_per_thread={items} with pixel={cell.p['pixel']} makes {lanes} float lanes; "
+                   f"OpenCL C vectors have {', '.join(map(str, VECTOR_LANES))}")
+    return items
+
+
+def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int, items: int) -> dict:
     out = defines(cell, inputs["weights"], gx, gy)
+    pixel = cell.p["pixel"]
+    out.update(CHANNELS=CHANNELS[pixel], STORAGE_U8=int(pixel == "rgba8"), ITEMS=items,
+               LANES=CHANNELS[pixel] * items)
     if cell.variant == "linear-sampling":
         out["MERGED"] = len(taps)
         if cell.p["weights"] == "compile-time":
@@ -93,13 +118,24 @@ def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int) -> di
 
 
 def _intermediate(device, cell: Cell, side: int):
-    """The row pass's output: a buffer, or an image the column pass samples."""
+    """The row pass's float output: a buffer, or a float image the column pass samples."""
+    channels = CHANNELS[cell.p["pixel"]]
     if cell.variant in IMAGE_VARIANTS:
         cl = device.cl
-        fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
+        order = cl.channel_order.R if channels == 1 else cl.channel_order.RGBA
+        fmt = cl.ImageFormat(order, cl.channel_type.FLOAT)
         return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
     single_pass = cell.variant in ("direct-2d", "fused-local")
-    return None if single_pass else device.empty((side, side), np.float32)
+    return None if single_pass else device.empty((side, side, channels), np.float32)
+
+
+def image_format(cl, pixel: str):
+    """The image2d_t format of a stored image: uint8 as UNORM_INT8 (read_imagef gives value / 255,
+    which the linear filter needs; the kernels scale back by 255 at the store)."""
+    if pixel == "r32f":
+        return cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
+    kind = cl.channel_type.UNORM_INT8 if pixel == "rgba8" else cl.channel_type.FLOAT
+    return cl.ImageFormat(cl.channel_order.RGBA, kind)
 
 
 class ImageInput:
@@ -111,15 +147,16 @@ class ImageInput:
             raise Skip(f"host_memory={strategy}: the image variant uploads into an image2d_t (copy only)")
         cl = device.cl
         self.device, self.host = device, np.ascontiguousarray(host)
-        fmt = cl.ImageFormat(cl.channel_order.R, cl.channel_type.FLOAT)
-        self.arg = cl.create_image(device.ctx, cl.mem_flags.READ_ONLY, fmt, shape=host.shape[::-1])
+        pixel = "r32f" if host.ndim == 2 else ("rgba8" if host.dtype == np.uint8 else "rgba32f")
+        self.region = (host.shape[1], host.shape[0])
+        self.arg = cl.create_image(device.ctx, cl.mem_flags.READ_ONLY, image_format(cl, pixel), shape=self.region)
         self.upload()
         device.synchronize()
 
     def upload(self) -> None:
         cl = self.device.cl
         cl.enqueue_copy(self.device.queue, self.arg, self.host, origin=(0, 0),
-                        region=self.host.shape[::-1], is_blocking=False)
+                        region=self.region, is_blocking=False)
 
 
 IMPLEMENTATIONS = {name: setup for name in PASSES}

@@ -3,7 +3,10 @@ case goes through correlate1d twice with the kernels' integer weights."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from gpgpu.workloads.blur import serial_chain
+from gpgpu.workloads.blur.numpy import to_storage
 from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -13,6 +16,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     from scipy import ndimage
 
     r, image, weights = cell.p["radius"], inputs["image"], inputs["weights"]
+    # RGBA: filter the two image axes only; uint8 computed in float32, then rounded (SciPy's own
+    # integer output truncates)
+    sigma, radius = (r / 3.0, r / 3.0, 0.0)[:image.ndim], (r, r, 0)[:image.ndim]
     box: dict = {}
     if cell.p["data"] == "integer":
         call = "scipy.ndimage.correlate1d x2"
@@ -24,7 +30,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         call = "scipy.ndimage.gaussian_filter"
 
         def run():
-            box["image"] = ndimage.gaussian_filter(image, r / 3.0, mode="nearest", radius=r)
+            blurred = ndimage.gaussian_filter(image, sigma, mode="nearest", radius=radius, output=np.float32)
+            box["image"] = to_storage(blurred, image.dtype)
 
     return Launch(run=run, outputs=lambda: {"image": box["image"]},
                   launch_shape={"call": call, "serial_chain": serial_chain(cell)})
