@@ -39,6 +39,7 @@ CALIBRATION_TARGET_S = 0.010
 GL_NO_ERROR = 0
 GL_COPY_WRITE_BUFFER = 0x8F37
 GL_R32F, GL_RED, GL_FLOAT = 0x822E, 0x1903, 0x1406
+GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT = 0x8236, 0x8D94, 0x1405
 GL_MAP_WRITE_BIT, GL_MAP_PERSISTENT_BIT, GL_MAP_COHERENT_BIT = 0x0002, 0x0040, 0x0080
 GL_MAX_COMPUTE_SHARED_MEMORY_SIZE = 0x8262
 GL_MAX_SHADER_STORAGE_BLOCK_SIZE = 0x90DE
@@ -408,6 +409,17 @@ class GLSLDevice(Device):
                                      ctypes.byref(pattern))
         self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         self.check_error(f"glClearBufferSubData of {count} floats")
+
+    def fill_uint(self, buffer, value: int, count: int) -> None:
+        """Set `count` uint32 words of the buffer to `value` (poisoning integer storage, e.g. 0xFFFFFFFF
+        over packed RGBA8), as `fill` does for floats."""
+        self.barrier()
+        pattern = ctypes.c_uint32(value)
+        self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, buffer.glo)
+        self.gl.glClearBufferSubData(GL_COPY_WRITE_BUFFER, GL_R32UI, 0, 4 * count, GL_RED_INTEGER,
+                                     GL_UNSIGNED_INT, ctypes.byref(pattern))
+        self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
+        self.check_error(f"glClearBufferSubData of {count} uint32 words")
 
     def download(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype=dtype)

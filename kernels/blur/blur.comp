@@ -1,17 +1,31 @@
 #version 430
-// Separable Gaussian blur, clamp-to-edge: the GLSL twin of blur.cl. Injected after #version:
-// RADIUS, GROUP_X, GROUP_Y, WEIGHTS_MODE (0 a std140 uniform block, 1 a std430 storage buffer,
-// 2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only), and exactly one entry: KERNEL_DIRECT,
-// KERNEL_ROWS, KERNEL_COLUMNS, KERNEL_ROWS_LOCAL, KERNEL_COLUMNS_LOCAL, KERNEL_FUSED_LOCAL, KERNEL_ROWS_IMAGE or
-// KERNEL_COLUMNS_IMAGE. Uniforms: width, height. Images are row-major float32.
+// Separable Gaussian blur, clamp-to-edge: the GLSL twin of blur.cl (same taps, same order, same
+// clamping). Injected after #version:
+//   RADIUS, GROUP_X, GROUP_Y, WEIGHTS_MODE (0 a std140 uniform block, 1 a std430 storage buffer,
+//   2 compile-time WEIGHT_LIST), WEIGHT_LIST (mode 2 only);
+//   CHANNELS (1: a pixel is a float, 4: a vec4 RGBA), ITEMS (consecutive output pixels along x
+//   per invocation), SRC_FORMAT and DST_FORMAT (FORMAT_* below), OUT_SCALE (255 where the values
+//   arrive normalised from an RGBA8 texture and leave as rgba8; else 1);
+//   exactly one entry: KERNEL_DIRECT, KERNEL_ROWS, KERNEL_COLUMNS, KERNEL_ROWS_LOCAL,
+//   KERNEL_COLUMNS_LOCAL, KERNEL_FUSED_LOCAL, KERNEL_ROWS_IMAGE, KERNEL_COLUMNS_IMAGE,
+//   KERNEL_ROWS_LINEAR or KERNEL_COLUMNS_LINEAR (the last two with MERGED, WEIGHT_COUNT).
+// Uniforms: width, height. Images are row-major, one element per pixel.
 // Bindings: storage 0 src, 1 dst, 2 weights (mode 1); uniform block 0 weights (mode 0);
-// texture unit 0 the sampled source (image entries); image unit 0 the row pass's output.
-// Indices are clamped, never read out of range; the dispatch covers the image with
-// GROUP_X x GROUP_Y work-groups whose edge invocations idle.
+// texture unit 0 the sampled source; image unit 0 the row pass's output (texture entries).
+// Indices are clamped, never read out of range; the dispatch covers the image with work-groups
+// of GROUP_X x GROUP_Y invocations, each GROUP_X * ITEMS pixels wide; edge invocations idle.
+
+#define FORMAT_FLOAT 0    // storage buffer of float (CHANNELS 1) or vec4 (CHANNELS 4), std430
+#define FORMAT_RGBA8 1    // storage buffer of one uint per pixel: R in the low byte, 0..255
+#define FORMAT_TEXTURE 2  // source: sampler2D (texelFetch / texture); destination: image2D
 
 #define TAPS (2 * RADIUS + 1)
+#define WINDOW (TAPS + ITEMS - 1)  // the taps ITEMS neighbouring row outputs read together
 #ifndef WEIGHT_COUNT
 #define WEIGHT_COUNT TAPS  // linear-sampling passes 2 x MERGED floats: (offset, weight) pairs
+#endif
+#ifndef OUT_SCALE
+#define OUT_SCALE 1.0
 #endif
 
 layout(local_size_x = GROUP_X, local_size_y = GROUP_Y) in;
@@ -31,172 +45,247 @@ const float compiled_weights[WEIGHT_COUNT] = float[](WEIGHT_LIST);
 #define WEIGHT(k) compiled_weights[(k)]
 #endif
 
-#if defined(KERNEL_ROWS_IMAGE) || defined(KERNEL_COLUMNS_IMAGE) || defined(KERNEL_ROWS_LINEAR) || \
-    defined(KERNEL_COLUMNS_LINEAR)
-layout(binding = 0) uniform sampler2D src_tex;
+// ---- pixels: every sum runs in float / vec4; only an rgba8 store rounds --------------------
+#if CHANNELS == 1
+#define PIXEL float
+#define TEXEL(t) (t).r
+#define MID_LAYOUT r32f
+#define AS_TEXEL(v) vec4((v), 0.0, 0.0, 1.0)
 #else
-layout(std430, binding = 0) readonly buffer Src { float src[]; };
+#define PIXEL vec4
+#define TEXEL(t) (t)
+#define MID_LAYOUT rgba32f
+#define AS_TEXEL(v) (v)
 #endif
-#if !defined(KERNEL_ROWS_IMAGE) && !defined(KERNEL_ROWS_LINEAR)
-layout(std430, binding = 1) writeonly buffer Dst { float dst[]; };
+
+// The bytes as 0..255 exactly (unpackUnorm4x8 * 255 can miss an integer by an ulp).
+vec4 unpack_rgba8(uint p) { return vec4(uvec4(p, p >> 8, p >> 16, p >> 24) & 0xFFu); }
+
+// Saturate, then round half to even: the result equals numpy's np.round of the float value
+// (and OpenCL's convert_uchar4_sat_rte), on every driver.
+uint pack_rgba8(vec4 v) {
+    const uvec4 b = uvec4(roundEven(clamp(v, 0.0, 255.0)));
+    return b.x | (b.y << 8) | (b.z << 16) | (b.w << 24);
+}
+
+#if SRC_FORMAT == FORMAT_TEXTURE
+layout(binding = 0) uniform sampler2D src_tex;
+#define FETCH(x, y) TEXEL(texelFetch(src_tex, ivec2((x), (y)), 0))
+#elif SRC_FORMAT == FORMAT_RGBA8
+layout(std430, binding = 0) readonly buffer Src { uint src[]; };
+#define LOAD(x, y) unpack_rgba8(src[(y) * width + (x)])
+#else
+layout(std430, binding = 0) readonly buffer Src { PIXEL src[]; };
+#define LOAD(x, y) src[(y) * width + (x)]
+#endif
+
+#if DST_FORMAT == FORMAT_TEXTURE
+layout(MID_LAYOUT, binding = 0) writeonly uniform image2D mid_img;
+#define STORE(x, y, v) imageStore(mid_img, ivec2((x), (y)), AS_TEXEL(v))
+#elif DST_FORMAT == FORMAT_RGBA8
+layout(std430, binding = 1) writeonly buffer Dst { uint dst[]; };
+#define STORE(x, y, v) dst[(y) * width + (x)] = pack_rgba8((v) * OUT_SCALE)
+#else
+layout(std430, binding = 1) writeonly buffer Dst { PIXEL dst[]; };
+#define STORE(x, y, v) dst[(y) * width + (x)] = (v)
 #endif
 
 int clamp_index(int i, int n) { return clamp(i, 0, n - 1); }
 
+// ---- register reuse along a row: one load of WINDOW taps serves ITEMS outputs ------------
+PIXEL win[WINDOW];  // per invocation (a private global); loops of constant trip count unroll
+
+// Output k of the window: taps i = 0..TAPS-1 in blur.cl's order.
+PIXEL window_sum(int k) {
+    PIXEL total = PIXEL(0.0);
+    for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * win[k + i];
+    return total;
+}
+
+// The window's ITEMS outputs from pixel x0 on, those past the right edge dropped.
+void store_window(int x0, int y) {
+    for (int k = 0; k < ITEMS; ++k)
+        if (x0 + k < width) STORE(x0 + k, y, window_sum(k));
+}
+
+// This invocation's first output pixel along x, and its row.
+int first_x() { return int(gl_GlobalInvocationID.x) * ITEMS; }
+int row_y() { return int(gl_GlobalInvocationID.y); }
+
 #if defined(KERNEL_DIRECT)
 // direct-2d: every output reads (2r+1)^2 taps of the input, weights as an outer product.
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    PIXEL total[ITEMS];
+    for (int k = 0; k < ITEMS; ++k) total[k] = PIXEL(0.0);
     for (int j = 0; j < TAPS; ++j) {
         const int yy = clamp_index(y + j - RADIUS, height);
-        float row = 0.0;
-        for (int i = 0; i < TAPS; ++i)
-            row += WEIGHT(i) * src[yy * width + clamp_index(x + i - RADIUS, width)];
-        total += WEIGHT(j) * row;
+        for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(clamp_index(x0 + i - RADIUS, width), yy);
+        for (int k = 0; k < ITEMS; ++k) total[k] += WEIGHT(j) * window_sum(k);
     }
-    dst[y * width + x] = total;
+    for (int k = 0; k < ITEMS; ++k)
+        if (x0 + k < width) STORE(x0 + k, y, total[k]);
 }
 
 #elif defined(KERNEL_ROWS)
 // separable-global: row pass, then (another dispatch) the column pass, straight from buffers.
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
-    if (x >= RADIUS && x + RADIUS < width) {  // interior: unclamped, as blur.cl (CPUs vectorise it)
-        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * src[y * width + x + i - RADIUS];
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    if (x0 >= RADIUS && x0 + ITEMS - 1 + RADIUS < width) {  // interior: unclamped, as blur.cl
+        for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(x0 + i - RADIUS, y);
     } else {
-        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * src[y * width + clamp_index(x + i - RADIUS, width)];
+        for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(clamp_index(x0 + i - RADIUS, width), y);
     }
-    dst[y * width + x] = total;
+    store_window(x0, y);
 }
 
 #elif defined(KERNEL_COLUMNS)
+// Row by row, ITEMS neighbouring columns at a time (contiguous loads); loads past the right
+// edge are clamped, their outputs dropped.
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    PIXEL total[ITEMS];
+    for (int k = 0; k < ITEMS; ++k) total[k] = PIXEL(0.0);
     if (y >= RADIUS && y + RADIUS < height) {  // interior: the same taps, same order, unclamped
-        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[(y + j - RADIUS) * width + x];
+        for (int j = 0; j < TAPS; ++j)
+            for (int k = 0; k < ITEMS; ++k) total[k] += WEIGHT(j) * LOAD(min(x0 + k, width - 1), y + j - RADIUS);
     } else {
-        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * src[clamp_index(y + j - RADIUS, height) * width + x];
+        for (int j = 0; j < TAPS; ++j) {
+            const int yy = clamp_index(y + j - RADIUS, height);
+            for (int k = 0; k < ITEMS; ++k) total[k] += WEIGHT(j) * LOAD(min(x0 + k, width - 1), yy);
+        }
     }
-    dst[y * width + x] = total;
+    for (int k = 0; k < ITEMS; ++k)
+        if (x0 + k < width) STORE(x0 + k, y, total[k]);
 }
 
 #elif defined(KERNEL_ROWS_LOCAL)
-// separable-local: stage the group's rows plus a RADIUS apron each side (clamped) in shared
-// memory. Every invocation loads before the barrier, edge ones included, so none skips it.
-shared float tile[GROUP_Y][GROUP_X + 2 * RADIUS];
+// separable-local: stage the group's rows (GROUP_X * ITEMS pixels) plus a RADIUS apron each
+// side (clamped) in shared memory. Every invocation loads before the barrier, edge ones
+// included, so none skips it.
+#define TILE_W (GROUP_X * ITEMS + 2 * RADIUS)
+shared PIXEL tile[GROUP_Y][TILE_W];
 
 void main() {
     const int lx = int(gl_LocalInvocationID.x), ly = int(gl_LocalInvocationID.y);
-    const int x0 = int(gl_WorkGroupID.x) * GROUP_X - RADIUS;
-    const int y = min(int(gl_GlobalInvocationID.y), height - 1);
-    for (int i = lx; i < GROUP_X + 2 * RADIUS; i += GROUP_X)
-        tile[ly][i] = src[y * width + clamp_index(x0 + i, width)];
+    const int tile_x0 = int(gl_WorkGroupID.x) * GROUP_X * ITEMS - RADIUS;
+    const int y = min(row_y(), height - 1);
+    for (int i = lx; i < TILE_W; i += GROUP_X) tile[ly][i] = LOAD(clamp_index(tile_x0 + i, width), y);
     memoryBarrierShared();
     barrier();
-    const int x = int(gl_GlobalInvocationID.x);
-    if (x >= width || int(gl_GlobalInvocationID.y) >= height) return;
-    float total = 0.0;
-    for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[ly][lx + i];
-    dst[y * width + x] = total;
+    const int x0 = first_x();
+    if (x0 >= width || row_y() >= height) return;
+    for (int i = 0; i < WINDOW; ++i) win[i] = tile[ly][lx * ITEMS + i];
+    store_window(x0, y);
 }
 
 #elif defined(KERNEL_COLUMNS_LOCAL)
-shared float tile[GROUP_Y + 2 * RADIUS][GROUP_X];
+#define TILE_W (GROUP_X * ITEMS)
+shared PIXEL tile[GROUP_Y + 2 * RADIUS][TILE_W];
 
 void main() {
     const int lx = int(gl_LocalInvocationID.x), ly = int(gl_LocalInvocationID.y);
-    const int y0 = int(gl_WorkGroupID.y) * GROUP_Y - RADIUS;
-    const int x = min(int(gl_GlobalInvocationID.x), width - 1);
+    const int tile_x0 = int(gl_WorkGroupID.x) * TILE_W, y0 = int(gl_WorkGroupID.y) * GROUP_Y - RADIUS;
     for (int j = ly; j < GROUP_Y + 2 * RADIUS; j += GROUP_Y)
-        tile[j][lx] = src[clamp_index(y0 + j, height) * width + x];
+        for (int i = lx; i < TILE_W; i += GROUP_X)
+            tile[j][i] = LOAD(min(tile_x0 + i, width - 1), clamp_index(y0 + j, height));
     memoryBarrierShared();
     barrier();
-    const int y = int(gl_GlobalInvocationID.y);
-    if (int(gl_GlobalInvocationID.x) >= width || y >= height) return;
-    float total = 0.0;
-    for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * tile[ly + j][lx];
-    dst[y * width + x] = total;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    for (int k = 0; k < ITEMS; ++k) {
+        if (x0 + k >= width) break;
+        PIXEL total = PIXEL(0.0);
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * tile[ly + j][lx * ITEMS + k];
+        STORE(x0 + k, y, total);
+    }
 }
 
 #elif defined(KERNEL_FUSED_LOCAL)
 // fused-local: one dispatch, both passes through shared memory (as blur.cl's blur_fused_local):
 // stage the tile plus a four-sided apron, blur the rows of the whole band, then the columns.
-#define FUSED_W (GROUP_X + 2 * RADIUS)
+#define FUSED_W (GROUP_X * ITEMS + 2 * RADIUS)
 #define FUSED_H (GROUP_Y + 2 * RADIUS)
-shared float tile[FUSED_H][FUSED_W];
-shared float rows[FUSED_H][GROUP_X];
+shared PIXEL tile[FUSED_H][FUSED_W];
+shared PIXEL rows[FUSED_H][GROUP_X * ITEMS];
+
 void main() {
     const int lx = int(gl_LocalInvocationID.x), ly = int(gl_LocalInvocationID.y);
-    const int x0 = int(gl_WorkGroupID.x) * GROUP_X - RADIUS, y0 = int(gl_WorkGroupID.y) * GROUP_Y - RADIUS;
+    const int tile_x0 = int(gl_WorkGroupID.x) * GROUP_X * ITEMS - RADIUS;
+    const int tile_y0 = int(gl_WorkGroupID.y) * GROUP_Y - RADIUS;
     for (int j = ly; j < FUSED_H; j += GROUP_Y)
         for (int i = lx; i < FUSED_W; i += GROUP_X)
-            tile[j][i] = src[clamp_index(y0 + j, height) * width + clamp_index(x0 + i, width)];
+            tile[j][i] = LOAD(clamp_index(tile_x0 + i, width), clamp_index(tile_y0 + j, height));
     barrier();
     for (int j = ly; j < FUSED_H; j += GROUP_Y) {
-        float total = 0.0;
-        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * tile[j][lx + i];
-        rows[j][lx] = total;
+        for (int i = 0; i < WINDOW; ++i) win[i] = tile[j][lx * ITEMS + i];
+        for (int k = 0; k < ITEMS; ++k) rows[j][lx * ITEMS + k] = window_sum(k);
     }
     barrier();
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
-    for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx];
-    dst[y * width + x] = total;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    for (int k = 0; k < ITEMS; ++k) {
+        if (x0 + k >= width) break;
+        PIXEL total = PIXEL(0.0);
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx * ITEMS + k];
+        STORE(x0 + k, y, total);
+    }
 }
 
 #elif defined(KERNEL_ROWS_IMAGE)
 // image: both passes read through the texture unit. texelFetch ignores the wrap mode, so the
-// coordinates are clamped here (the texture is also set CLAMP_TO_EDGE / NEAREST).
-layout(r32f, binding = 0) writeonly uniform image2D mid_img;
-
+// coordinates are clamped here (the texture is also set CLAMP_TO_EDGE / NEAREST). An RGBA8
+// texture reads normalised: the column pass scales by OUT_SCALE at its store.
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
-    for (int i = 0; i < TAPS; ++i)
-        total += WEIGHT(i) * texelFetch(src_tex, ivec2(clamp_index(x + i - RADIUS, width), y), 0).r;
-    imageStore(mid_img, ivec2(x, y), vec4(total, 0.0, 0.0, 1.0));
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    for (int i = 0; i < WINDOW; ++i) win[i] = FETCH(clamp_index(x0 + i - RADIUS, width), y);
+    store_window(x0, y);
 }
 
 #elif defined(KERNEL_COLUMNS_IMAGE)
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
-    float total = 0.0;
-    for (int j = 0; j < TAPS; ++j)
-        total += WEIGHT(j) * texelFetch(src_tex, ivec2(x, clamp_index(y + j - RADIUS, height)), 0).r;
-    dst[y * width + x] = total;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
+    for (int k = 0; k < ITEMS; ++k) {
+        if (x0 + k >= width) break;
+        PIXEL total = PIXEL(0.0);
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * FETCH(x0 + k, clamp_index(y + j - RADIUS, height));
+        STORE(x0 + k, y, total);
+    }
 }
+
 #elif defined(KERNEL_ROWS_LINEAR)
 // linear-sampling: MERGED bilinear fetches of (offset, weight) pairs, as blur.cl. The textures
-// are LINEAR + CLAMP_TO_EDGE; texture() takes normalised coordinates at texel centres.
-layout(r32f, binding = 0) writeonly uniform image2D mid_img;
-
+// are LINEAR + CLAMP_TO_EDGE; texture() takes normalised coordinates at texel centres. The
+// fractional positions differ per output, so neighbouring outputs share no fetch.
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
     const vec2 size = vec2(width, height);
-    float total = 0.0;
-    for (int k = 0; k < MERGED; ++k)
-        total += WEIGHT(2 * k + 1) * texture(src_tex, vec2(x + 0.5 + WEIGHT(2 * k), y + 0.5) / size).r;
-    imageStore(mid_img, ivec2(x, y), vec4(total, 0.0, 0.0, 1.0));
+    for (int k = 0; k < ITEMS; ++k) {
+        if (x0 + k >= width) break;
+        PIXEL total = PIXEL(0.0);
+        for (int m = 0; m < MERGED; ++m)
+            total += WEIGHT(2 * m + 1) * TEXEL(texture(src_tex, vec2(x0 + k + 0.5 + WEIGHT(2 * m), y + 0.5) / size));
+        STORE(x0 + k, y, total);
+    }
 }
 
 #elif defined(KERNEL_COLUMNS_LINEAR)
 void main() {
-    const int x = int(gl_GlobalInvocationID.x), y = int(gl_GlobalInvocationID.y);
-    if (x >= width || y >= height) return;
+    const int x0 = first_x(), y = row_y();
+    if (x0 >= width || y >= height) return;
     const vec2 size = vec2(width, height);
-    float total = 0.0;
-    for (int k = 0; k < MERGED; ++k)
-        total += WEIGHT(2 * k + 1) * texture(src_tex, vec2(x + 0.5, y + 0.5 + WEIGHT(2 * k)) / size).r;
-    dst[y * width + x] = total;
+    for (int k = 0; k < ITEMS; ++k) {
+        if (x0 + k >= width) break;
+        PIXEL total = PIXEL(0.0);
+        for (int m = 0; m < MERGED; ++m)
+            total += WEIGHT(2 * m + 1) * TEXEL(texture(src_tex, vec2(x0 + k + 0.5, y + 0.5 + WEIGHT(2 * m)) / size));
+        STORE(x0 + k, y, total);
+    }
 }
 #endif

@@ -1,5 +1,10 @@
 """blur in GLSL compute (kernels/blur/blur.comp): the variants of blur.cl, one shader entry per
-pass selected by a KERNEL_* define, on the launch geometry every language shares."""
+pass selected by a KERNEL_* define, on the launch geometry every language shares.
+
+Pixels: r32f as float and rgba32f as vec4 storage-buffer elements (std430), rgba8 as one uint
+per pixel; textures GL_R32F / GL_RGBA32F / GL_RGBA8. Every sum, shared-memory tile and
+intermediate (buffer or texture) is float32, so only the final rgba8 store rounds. Each
+invocation writes `items_per_thread` consecutive pixels along x."""
 
 from __future__ import annotations
 
@@ -10,8 +15,16 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import merged_taps, own_traffic, serial_chain
-from gpgpu.workloads.blur.geometry import defines, grid, group_shape, require_local_memory
+from gpgpu.workloads.blur import CHANNELS, PIXELS, merged_taps, own_traffic, serial_chain
+from gpgpu.workloads.blur.geometry import (
+    defines,
+    fused_tile_bytes,
+    grid,
+    group_shape,
+    items_per_thread,
+    local_tile_bytes,
+    require_pixel,
+)
 from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -23,59 +36,108 @@ PASSES = {"direct-2d": ("KERNEL_DIRECT",), "separable-global": ("KERNEL_ROWS", "
           "linear-sampling": ("KERNEL_ROWS_LINEAR", "KERNEL_COLUMNS_LINEAR")}
 TEXTURE_VARIANTS = ("image", "linear-sampling")
 FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
+LOCAL_VARIANTS = ("separable-local", "fused-local")
 SRC, DST, WEIGHTS_SSBO = 0, 1, 2  # storage-buffer bindings in blur.comp
 WEIGHTS_UBO, TEXTURE_UNIT, IMAGE_UNIT = 0, 0, 0
+FORMAT_FLOAT, FORMAT_RGBA8, FORMAT_TEXTURE = 0, 1, 2  # SRC_FORMAT / DST_FORMAT in blur.comp
+POISON_RGBA8 = 0xFFFFFFFF  # every byte 0xFF: an unwritten pixel reads (255, 255, 255, 255)
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
-    info, side = device.info, cell.p["size"]
+    info, image = device.info, inputs["image"]
     require_host_memory(cell, device)
+    pixel = require_pixel(cell, PIXELS, "GLSL")
+    items = items_per_thread(cell, tuple(PASSES), "GLSL")
     if cell.variant in TEXTURE_VARIANTS and cell.p["host_memory"] != "copy":
         raise Skip(f"host_memory={cell.p['host_memory']}: the image variant uploads into a "
                    "texture (glTexSubImage2D, copy only)")
     gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
-    shared = (require_local_memory(cell, gx, gy, info.local_mem_bytes)
-              if cell.variant in ("separable-local", "fused-local") else 0)
-    bx, by = _dispatch(cell, info, gx, gy)
+    shared = require_shared_memory(cell, gx, gy, items, info.local_mem_bytes)
+    bx, by = _dispatch(cell, info, gx, gy, items)
     weights = _weight_values(cell, inputs)
-    base = defines(cell, weights, gx, gy)
+    base = {**defines(cell, weights, gx, gy), "CHANNELS": CHANNELS[pixel], "ITEMS": items}
     if cell.variant == "linear-sampling":
         base.update(MERGED=len(weights) // 2, WEIGHT_COUNT=len(weights))
-    programs = [device.build(KERNEL_FILE, {**base, entry: 1}, shared) for entry in PASSES[cell.variant]]
+    programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
+                for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]
 
     linear = cell.variant == "linear-sampling"
-    src = (TextureInput(device, inputs["image"], linear) if cell.variant in TEXTURE_VARIANTS
-           else device.input_buffer(inputs["image"], cell.p["host_memory"]))
+    src = (TextureInput(device, image, linear) if cell.variant in TEXTURE_VARIANTS
+           else device.input_buffer(image, cell.p["host_memory"]))
     bind_weights = _weights(device, cell, weights)
-    out = device.empty((side, side), np.float32)
-    device.fill(out, np.nan, side * side)  # poisoned: a pass that writes nothing fails
-    middle = _intermediate(device, cell, side)
+    out = _output(device, image)
+    middle = _intermediate(device, cell, image)
     run = _runner(device, cell, programs, src, middle, out, bind_weights, (bx, by))
+
+    def download() -> np.ndarray:
+        return device.download(out, image.shape, image.dtype)
 
     def end_to_end() -> None:
         src.upload()
         run()
-        device.download(out, (side, side), np.float32)
+        download()
 
     report = device.kernel_report(programs[0])
     return Launch(
         run=run,
-        outputs=lambda: {"image": device.download(out, (side, side), np.float32)},
+        outputs=lambda: {"image": download()},
         end_to_end=end_to_end,
         own_traffic=own_traffic(cell),
         occupancy=occupancy.describe(info, gx * gy, None, shared,
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
         launch_shape={"global_size": [bx * gx, by * gy], "local_size": [gx, gy],
-                      "dispatch": [bx, by], "serial_chain": serial_chain(cell),
+                      "dispatch": [bx, by], "items_per_thread": items,
+                      "group_pixels": [gx * items, gy], "serial_chain": serial_chain(cell),
                       **({"filter_tolerance": FILTER_TOLERANCE} if linear else {})},
     )
 
 
-def _dispatch(cell: Cell, info, gx: int, gy: int) -> tuple[int, int]:
-    """The 2-D grid of work-groups; one past GL_MAX_COMPUTE_WORK_GROUP_COUNT is a skip (GL
-    would run nothing and only flag GL_INVALID_VALUE)."""
-    bx, by = grid(cell, gx, gy)
+def require_shared_memory(cell: Cell, gx: int, gy: int, items: int, limit: int | None) -> int:
+    """Shared bytes the local variants declare, or a Skip over the device limit. The tiles are
+    gx * items pixels wide (geometry's require_local_memory assumes one pixel per work-item), a
+    float or a vec4 per pixel."""
+    if cell.variant not in LOCAL_VARIANTS:
+        return 0
+    tile_bytes = fused_tile_bytes if cell.variant == "fused-local" else local_tile_bytes
+    need = tile_bytes(cell, gx * items, gy)
+    if limit is not None and need > limit:
+        raise Skip(f"{cell.variant} needs {need} bytes of shared memory for group={cell.p['group']} "
+                   f"items_per_thread={items} radius={cell.p['radius']} pixel={cell.p.get('pixel', 'r32f')}; "
+                   f"GL_MAX_COMPUTE_SHARED_MEMORY_SIZE is {limit}")
+    return need
+
+
+def _pass_formats(variant: str, pixel: str) -> list[dict[str, object]]:
+    """SRC_FORMAT / DST_FORMAT (and OUT_SCALE) of each pass: the image's own storage at the ends,
+    float between the passes (the intermediate is never rounded)."""
+    stored = FORMAT_RGBA8 if pixel == "rgba8" else FORMAT_FLOAT
+    if variant in TEXTURE_VARIANTS:
+        # an RGBA8 texture samples normalised: the sums stay in 0..1 until the final store
+        scale = {"OUT_SCALE": "255.0"} if pixel == "rgba8" else {}
+        return [{"SRC_FORMAT": FORMAT_TEXTURE, "DST_FORMAT": FORMAT_TEXTURE},
+                {"SRC_FORMAT": FORMAT_TEXTURE, "DST_FORMAT": stored, **scale}]
+    if len(PASSES[variant]) == 1:
+        return [{"SRC_FORMAT": stored, "DST_FORMAT": stored}]
+    return [{"SRC_FORMAT": stored, "DST_FORMAT": FORMAT_FLOAT},
+            {"SRC_FORMAT": FORMAT_FLOAT, "DST_FORMAT": stored}]
+
+
+def _output(device, image: np.ndarray) -> Any:
+    """The result buffer in the input's storage, poisoned (NaN / 0xFF): a pass that writes
+    nothing fails the check."""
+    out = device.empty(image.shape, image.dtype)
+    if image.dtype == np.uint8:
+        device.fill_uint(out, POISON_RGBA8, image.size // 4)
+    else:
+        device.fill(out, np.nan, image.size)
+    return out
+
+
+def _dispatch(cell: Cell, info, gx: int, gy: int, items: int) -> tuple[int, int]:
+    """The 2-D grid of work-groups, each gx * items pixels wide; one past
+    GL_MAX_COMPUTE_WORK_GROUP_COUNT is a skip (GL would run nothing and only flag GL_INVALID_VALUE)."""
+    bx, by = grid(cell, gx, gy, items)
     max_x, max_y = info.max_dispatch[0], info.max_dispatch[1]
     if bx > max_x or by > max_y:
         raise Skip(f"a {bx} x {by} dispatch exceeds GL_MAX_COMPUTE_WORK_GROUP_COUNT "
@@ -107,20 +169,22 @@ def _weights(device, cell: Cell, weights: np.ndarray) -> Callable[[], None]:
     return lambda: ubo.bind_to_uniform_block(WEIGHTS_UBO)
 
 
-def _intermediate(device, cell: Cell, side: int) -> Any:
-    """The row pass's output: a buffer, an r32f texture the column pass samples, or nothing."""
+def _intermediate(device, cell: Cell, image: np.ndarray) -> Any:
+    """The row pass's output, float32 with the image's channels: a buffer, a texture the column
+    pass samples, or nothing."""
+    side, channels = image.shape[0], CHANNELS[cell.p.get("pixel", "r32f")]
     if cell.variant in TEXTURE_VARIANTS:
-        return _texture(device, side, cell.variant == "linear-sampling")
+        return _texture(device, side, channels, "f4", cell.variant == "linear-sampling")
     single_pass = cell.variant in ("direct-2d", "fused-local")
-    return None if single_pass else device.empty((side, side), np.float32)
+    return None if single_pass else device.empty((side, side, channels), np.float32)
 
 
-def _texture(device, side: int, linear: bool = False) -> Any:
-    """A side x side GL_R32F texture with CLAMP_TO_EDGE, sampled NEAREST (as blur.cl's sampler)
-    or LINEAR (linear-sampling)."""
+def _texture(device, side: int, channels: int, dtype: str, linear: bool = False) -> Any:
+    """A side x side texture (f4: GL_R32F / GL_RGBA32F; f1: GL_RGBA8, sampled normalised) with
+    CLAMP_TO_EDGE, sampled NEAREST (as blur.cl's sampler) or LINEAR (linear-sampling)."""
     import moderngl  # the GL backend's optional extra: imported only once a texture is made
 
-    tex = device.ctx.texture((side, side), 1, dtype="f4")
+    tex = device.ctx.texture((side, side), channels, dtype=dtype)
     mode = moderngl.LINEAR if linear else moderngl.NEAREST
     tex.filter = (mode, mode)  # no mipmaps: complete at level 0
     tex.repeat_x = tex.repeat_y = False
@@ -160,12 +224,15 @@ def _runner(device, cell: Cell, programs: list, src, middle, out, bind_weights: 
 
 
 class TextureInput:
-    """The source image as a sampled GL_R32F texture, uploaded by glTexSubImage2D (the only host
-    strategy a texture has here: persistent mappings back buffers, not textures)."""
+    """The source image as a sampled texture (GL_R32F, GL_RGBA32F or GL_RGBA8 after its storage),
+    uploaded by glTexSubImage2D (the only host strategy a texture has here: persistent mappings
+    back buffers, not textures)."""
 
     def __init__(self, device, host: np.ndarray, linear: bool = False):
-        self.device, self.host = device, np.ascontiguousarray(host, dtype=np.float32)
-        self.arg = _texture(device, host.shape[0], linear)
+        self.device, self.host = device, np.ascontiguousarray(host)
+        channels = 1 if host.ndim == 2 else host.shape[2]
+        dtype = "f1" if host.dtype == np.uint8 else "f4"
+        self.arg = _texture(device, host.shape[0], channels, dtype, linear)
         self.upload()
         device.synchronize()
 
