@@ -137,3 +137,9 @@ def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis:
 
 def _row_value(cell: dict[str, Any], axis: str) -> str:
     return cell["variant"] if axis == "variant" else str(cell["params"].get(axis))
+
+
+def conv2d_pivot_tables(run: dict[str, Any]) -> str:
+    """conv2d's variant x mask pivot (best GB/s per pair per device): which memory space wins
+    for which mask size and shape. Empty when the run has no verified conv2d cells."""
+    return pivot_tables(run, "conv2d", "variant", "mask")

@@ -8,7 +8,7 @@ from gpgpu.errors import BadInput
 from gpgpu.workloads.spec import Workload
 
 # Order is the order of tables and runs. `ceiling` is measured per device, not swept by users.
-WORKLOADS = ("reduce", "blur")
+WORKLOADS = ("reduce", "blur", "conv2d")
 CEILING = "ceiling"
 
 

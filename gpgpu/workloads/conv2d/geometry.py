@@ -1,0 +1,59 @@
+"""Launch geometry and defines every conv2d kernel implementation shares."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gpgpu.errors import Skip
+from gpgpu.workloads.conv2d import mask_side, parse_group
+from gpgpu.workloads.spec import Cell
+
+MASK_MODE = {"constant": 0, "global": 1, "compile-time": 2}
+
+
+def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) -> tuple[int, int]:
+    """The group axis as (width, height), or a Skip naming the device limit it breaks."""
+    gx, gy = parse_group(cell.p["group"])
+    if max_group is not None and gx * gy > max_group:
+        raise Skip(f"group={cell.p['group']} ({gx * gy} work-items) exceeds the device's "
+                   f"max work-group size ({max_group})")
+    if max_sizes and (gx > max_sizes[0] or gy > max_sizes[1]):
+        raise Skip(f"group={cell.p['group']} exceeds the per-dimension limits {max_sizes[:2]}")
+    return gx, gy
+
+
+def grid(cell: Cell, gx: int, gy: int) -> tuple[int, int]:
+    """Work-groups along x and y covering the image (edge groups are partly idle)."""
+    side = cell.p["size"]
+    return math.ceil(side / gx), math.ceil(side / gy)
+
+
+def tile_bytes(cell: Cell, gx: int, gy: int) -> int:
+    """local-tile: the group's tile plus an r-wide apron on all four sides, float32."""
+    r = mask_side(cell) // 2
+    return 4 * (gx + 2 * r) * (gy + 2 * r)
+
+
+def require_local_memory(cell: Cell, gx: int, gy: int, limit: int | None) -> int:
+    need = tile_bytes(cell, gx, gy)
+    if limit is not None and need > limit:
+        raise Skip(f"local-tile needs {need} bytes of local memory for group={cell.p['group']} "
+                   f"mask={cell.p['mask']}; the device has {limit}")
+    return need
+
+
+def mask_list(mask: np.ndarray) -> str:
+    """The float32 mask, row-major, as C / GLSL float literals joined without spaces (one -D option).
+    repr of a float32 widened to float round-trips, so the compiled constants equal the buffer."""
+    return ",".join(f"{float(m)!r}f" for m in mask.astype(np.float32).reshape(-1))
+
+
+def defines(cell: Cell, mask: np.ndarray, gx: int, gy: int) -> dict[str, object]:
+    """RADIUS, GROUP_X/Y, MASK_MODE and, for compile-time masks, MASK_LIST."""
+    out: dict[str, object] = {"RADIUS": mask_side(cell) // 2, "GROUP_X": gx, "GROUP_Y": gy,
+                              "MASK_MODE": MASK_MODE[cell.p["mask_memory"]]}
+    if cell.p["mask_memory"] == "compile-time":
+        out["MASK_LIST"] = mask_list(mask)
+    return out
