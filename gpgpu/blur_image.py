@@ -55,8 +55,8 @@ def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, 
     side = max(h, w)
     square = np.pad(channel, ((0, side - h), (0, side - w)), mode="edge")
     spec = workloads.get("blur")
-    params = {"size": side, "radius": radius, "data": "normal", "input": "random", "host_memory": "copy",
-              "group": "16x16", "weights": "constant"}
+    params = {"size": side, "radius": radius, "data": "normal", "input": "random", "pixel": "r32f",
+              "host_memory": "copy", "group": "16x16", "weights": "constant", "items_per_thread": 1}
     names = spec.variant_axes(variant)
     cell = Cell("blur", variant, device.info.slug, tuple((a, params[a]) for a in names))
     inputs = {"image": np.ascontiguousarray(square, np.float32), "weights": weights.astype(np.float32),
@@ -79,7 +79,10 @@ def blur_picture(pixels: np.ndarray, sigma: float, device, variant: str):
         want = separable_reference(pixels[:, :, c], weights)
         err = float(np.max(np.abs(blurred.astype(np.float64) - want)))
         taps = shape.get("serial_chain", 2 * (2 * radius + 1))
-        tol = (taps + 4) * 2.0**-24 * float(np.abs(pixels[:, :, c]).max() or 1.0)
+        scale = float(np.abs(pixels[:, :, c]).max() or 1.0)
+        # the workload's tolerance: the summation chain, or the filter's 8-bit fractions for
+        # linear-sampling on GPU samplers
+        tol = max((taps + 4) * 2.0**-24, shape.get("filter_tolerance", 0.0)) * scale
         checks.append(ChannelResult(str(c), err, tol))
         out[:, :, c] = blurred
     return out, checks

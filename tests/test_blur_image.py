@@ -104,7 +104,11 @@ def test_gpgpu_run_takes_an_image_as_the_input_of_blur_cells(astronaut_png, tmp_
 
     cells = load(parse_run_ref(str(db)))["cells"]
     assert cells and all(c["params"]["input"] == str(astronaut_png) for c in cells)
-    assert {c["status"] for c in cells} == {"verified"}
+    # the one planned skip: integer weights overflow uint8 storage (the quick preset's rgba8 cells)
+    skipped = [c for c in cells if c["status"] == "skipped"]
+    assert all(c["params"]["pixel"] == "rgba8" and c["params"]["data"] == "integer" for c in skipped)
+    assert {c["status"] for c in cells if c not in skipped} == {"verified"}
+    assert {c["params"]["pixel"] for c in cells if c["status"] == "verified"} == {"r32f", "rgba32f", "rgba8"}
 
 
 def test_a_missing_input_file_is_a_one_line_error(tmp_path):
