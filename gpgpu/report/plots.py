@@ -1,0 +1,190 @@
+"""PNG plots of the report's data, drawn with matplotlib's Agg canvas.
+
+Figures are built with matplotlib.figure.Figure and rendered through FigureCanvasAgg directly,
+never through pyplot: pyplot keeps global state and picks a GUI backend, and a report must render
+the same on a headless CI box as on a laptop. Every function returns PNG bytes."""
+
+from __future__ import annotations
+
+import io
+import math
+from typing import Any
+
+import numpy as np
+
+from gpgpu.report.data import Comparison, Curve, Roofline, sort_values
+
+DPI = 100
+# One colour per backend in every plot of a report, so OpenCL is the same blue everywhere.
+BACKEND_ORDER = ("opencl", "glsl", "warp", "numpy", "jax", "cupy", "opencv", "scipy")
+PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+           "#bcbd22", "#ff7f0e")
+WORKLOAD_MARKERS = {"reduce": "o", "blur": "s"}
+KIND_STYLES = {"read": "-", "copy": "--"}
+
+
+def backend_colour(backend: str) -> str:
+    index = BACKEND_ORDER.index(backend) if backend in BACKEND_ORDER else len(BACKEND_ORDER) + sum(map(ord, backend))
+    return PALETTE[index % len(PALETTE)]
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+# ---- roofline ---------------------------------------------------------------------------------
+def roofline_png(line: Roofline) -> bytes:
+    fig = _figure(10.0, 5.2)
+    ax = fig.add_subplot()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    lo, hi = _intensity_range(line)
+    xs = np.geomspace(lo, hi, 200)
+    for roof in line.roofs:
+        colour = backend_colour(roof.backend)
+        for kind, style in KIND_STYLES.items():
+            ys = [roof.attainable(x, kind) for x in xs]
+            if getattr(roof, kind) and all(y is not None for y in ys):
+                ax.plot(xs, ys, style, color=colour, lw=1.4, label=f"{roof.backend} {kind} roof "
+                        f"({getattr(roof, kind):.3g} GB/s" + (f", fma {roof.fma:.3g} GFLOP/s)" if roof.fma else ")"))
+        if roof.fma and not (roof.read or roof.copy):
+            ax.axhline(roof.fma, color=colour, ls=":", lw=1.4, label=f"{roof.backend} fma roof {roof.fma:.3g} GFLOP/s")
+    for (backend, workload), group in _by_backend_workload(line).items():
+        ax.scatter([p.intensity for p in group], [p.gflops for p in group], s=28, alpha=0.8,
+                   color=backend_colour(backend), marker=WORKLOAD_MARKERS.get(workload, "^"),
+                   edgecolors="black", linewidths=0.4, label=f"{backend} {workload} cells ({len(group)})")
+    ax.set_xlim(lo, hi)
+    _plain_log_ticks(ax)
+    ax.set_xlabel("arithmetic intensity (flop / byte of compulsory traffic)")
+    ax.set_ylabel("achieved GFLOP/s")
+    ax.set_title(f"roofline: {line.hardware}")
+    ax.grid(True, which="both", alpha=0.25)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: the cells stay visible
+    return _png(fig)
+
+
+def _plain_log_ticks(ax) -> None:
+    """0.5, 2, 30 rather than 5x10^-1: the numbers a reader compares with the tables. Minor ticks
+    keep LogFormatter's choice of which to label (only on short axes), in the same plain style."""
+    from matplotlib.ticker import FuncFormatter, LogFormatter
+
+    class Plain(LogFormatter):
+        def _num_to_string(self, x, vmin, vmax):
+            return f"{x:g}"
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(Plain(labelOnlyBase=False, minor_thresholds=(1.5, 0.5)))
+
+
+def _intensity_range(line: Roofline) -> tuple[float, float]:
+    """Span the cells and each roof's ridge point (where bandwidth meets compute), with margin."""
+    xs = [p.intensity for p in line.points]
+    for roof in line.roofs:
+        xs += [roof.fma / bw for bw in (roof.read, roof.copy) if roof.fma and bw]
+    if not xs:
+        return 0.01, 100.0
+    return min(xs) / 4, max(xs) * 4
+
+
+def _by_backend_workload(line: Roofline) -> dict[tuple[str, str], list]:
+    groups: dict[tuple[str, str], list] = {}
+    for p in line.points:
+        groups.setdefault((p.backend, p.workload), []).append(p)
+    return dict(sorted(groups.items()))
+
+
+# ---- occupancy curves -------------------------------------------------------------------------
+def occupancy_png(curves: list[Curve]) -> bytes:
+    """One panel per variant (all of one device, workload and axis): throughput per series on the
+    left axis, theoretical occupancy (dashed, right axis) where the device model knows it."""
+    cols = min(3, len(curves))
+    rows = math.ceil(len(curves) / cols)
+    fig = _figure(4.2 * cols, 3.2 * rows)
+    for i, curve in enumerate(curves):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        _occupancy_panel(ax, curve)
+    return _png(fig)
+
+
+def _occupancy_panel(ax, curve: Curve) -> None:
+    values = sort_values(x for s in curve.series for x in s.xs)
+    position = {v: i for i, v in enumerate(values)}
+    for s in curve.series:
+        ax.plot([position[x] for x in s.xs], s.rates, "o-", ms=4, lw=1.2, label=s.label)
+    ax.set_xticks(range(len(values)), [str(v) for v in values], fontsize=7, rotation=30 if len(values) > 6 else 0)
+    ax.set_xlabel(curve.axis)
+    ax.set_ylabel(curve.unit)
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"{curve.workload}/{curve.variant}", fontsize=9)
+    ax.grid(True, alpha=0.25)
+    if curve.has_occupancy:
+        twin = ax.twinx()
+        for s in curve.series:
+            pts = [(position[x], o) for x, o in zip(s.xs, s.occupancy, strict=True) if o is not None]
+            twin.plot([x for x, _ in pts], [o for _, o in pts], "s--", color="grey", ms=3, lw=0.8, alpha=0.7)
+        twin.set_ylim(0, 1.05)
+        twin.set_ylabel("theoretical occupancy (dashed)", fontsize=7)
+    ax.legend(fontsize=6, loc="best")
+
+
+# ---- backend comparison -----------------------------------------------------------------------
+MAX_BARS = 12  # problems per chart; the table beside it has every row
+
+
+def comparison_png(comparison: Comparison, hardware: str) -> bytes | None:
+    """Grouped horizontal bars: for each problem, the best rate of each backend on one device."""
+    rows = [(problem, per) for hw, problem, per in comparison.rows if hw == hardware]
+    if not rows:
+        return None
+    rows.sort(key=lambda r: -len(r[1]))  # problems that several backends ran say the most
+    rows = rows[:MAX_BARS]
+    backends = [b for b in comparison.backends if any(b in per for _, per in rows)]
+    height = 0.8 / len(backends)
+    fig = _figure(8.0, 1.4 + 0.1 * len(rows) * len(backends) + 0.15 * len(rows))
+    ax = fig.add_subplot()
+    for j, backend in enumerate(backends):
+        ys = [i + j * height for i in range(len(rows))]
+        rates = [_rate(per.get(backend), comparison.unit) for _, per in rows]
+        ax.barh(ys, [r or 0 for r in rates], height=height, color=backend_colour(backend), label=backend)
+    ax.set_yticks([i + 0.4 - height / 2 for i in range(len(rows))], [_short(p) for p, _ in rows], fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"best verified {comparison.unit}")
+    ax.set_title(f"{comparison.workload}: best cell per backend on {hardware}", fontsize=10)
+    ax.grid(True, axis="x", alpha=0.25)
+    ax.legend(fontsize=7)
+    return _png(fig)
+
+
+def _rate(cell: dict[str, Any] | None, unit: str) -> float | None:
+    if cell is None:
+        return None
+    return cell.get("gflops") if unit == "GFLOP/s" else cell.get("gbps")
+
+
+def _short(text: str, width: int = 60) -> str:
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+# ---- blur pictures ----------------------------------------------------------------------------
+def blur_png(image: np.ndarray, blurred: dict[int, np.ndarray]) -> bytes:
+    panels = [("input", image)] + [(f"radius {r} (sigma {r / 3:.2g})", out) for r, out in blurred.items()]
+    fig = _figure(2.6 * len(panels), 2.9)
+    for i, (title, pixels) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), i + 1)
+        ax.imshow(pixels, cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
+        ax.set_title(title, fontsize=8)
+        ax.set_axis_off()
+    return _png(fig)
