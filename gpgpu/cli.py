@@ -69,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--json", action="store_true")
     show.set_defaults(func=cmd_show)
 
+    report = sub.add_parser("report", help="write a stored run as one HTML file and Markdown + PNGs")
+    report.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    report.add_argument("--baseline", default=None, metavar="RUN", help="add a median-ratio table against RUN")
+    report.add_argument("--db", default=None)
+    report.add_argument("--out", default=None, help="output folder (default reports/<database>-run<id>)")
+    report.set_defaults(func=cmd_report)
+
     blur = sub.add_parser("blur", help="blur a real image (any format OpenImageIO reads)")
     blur.add_argument("input")
     blur.add_argument("output")
@@ -77,6 +84,41 @@ def build_parser() -> argparse.ArgumentParser:
     blur.add_argument("--variant", default="separable-local")
     blur.add_argument("--device", default=None, help="device slug (default: the backend's first)")
     blur.set_defaults(func=cmd_blur)
+
+    compare = sub.add_parser("compare", help="compare two runs cell by cell, noise-aware (for CI)")
+    compare.add_argument("a", metavar="A", help="the baseline run: latest | id | file.sqlite[#id]")
+    compare.add_argument("b", metavar="B", nargs="?", default="latest", help="the run judged (default latest)")
+    compare.add_argument("--fail-on", default=None, metavar="slower:N%",
+                         help="exit 1 when a cell is slower by more than N%% or newly failed")
+    compare.add_argument("--db", default=None)
+    compare.add_argument("--all", action="store_true", help="also list the cells that are the same")
+    compare.add_argument("--json", action="store_true")
+    compare.set_defaults(func=cmd_compare)
+
+    verify = sub.add_parser("verify", help="check every variant on every device against NumPy (fresh seed)")
+    verify.add_argument("--quick", action="store_true", help="the quick preset's cells (small sizes)")
+    verify.add_argument("--workload", action="append", default=[], help="only this workload (repeatable)")
+    verify.add_argument("--variant", action="append", default=[], help="only this variant (repeatable)")
+    verify.add_argument("--backend", action="append", default=[], help="only this backend (repeatable)")
+    verify.add_argument("--device", action="append", default=[], help="only this device slug or prefix")
+    verify.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2")
+    verify.add_argument("--seed", type=int, default=None, help="reproduce a run (default: a fresh seed)")
+    verify.add_argument("--db", default=None, help="keep the cells in this database (default: a temporary one)")
+    verify.add_argument("--timeout", type=float, default=120.0, help="per-cell timeout in seconds")
+    verify.add_argument("--kernel-dir", default=None, help=argparse.SUPPRESS)  # tests: broken kernels
+    verify.set_defaults(func=cmd_verify)
+
+    export = sub.add_parser("export", help="write a stored run as JSON or CSV")
+    export.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    export.add_argument("--format", default="json", help="json (cells and provenance) or csv (cells)")
+    export.add_argument("--out", default=None, help="output file (default: standard output)")
+    export.add_argument("--db", default=None)
+    export.set_defaults(func=cmd_export)
+
+    imp = sub.add_parser("import", help="load a pytest-benchmark JSON file as a new run")
+    imp.add_argument("file", help="the file `pytest benchmarks/ --benchmark-json FILE` wrote")
+    imp.add_argument("--db", default=None)
+    imp.set_defaults(func=cmd_import)
     return parser
 
 
@@ -129,6 +171,14 @@ def cmd_show(args, argv) -> int:
     return _print_run(run, args.json, args.ceilings)
 
 
+def cmd_report(args, argv) -> int:
+    from gpgpu.report import build_report
+
+    paths = build_report(default_db(args), args.run, args.out, baseline=args.baseline)
+    print(f"{paths.html}\n{paths.markdown} (+ {len(paths.images)} PNG)")
+    return 0
+
+
 def cmd_blur(args, argv) -> int:
     from gpgpu import blur_image, imageio
 
@@ -146,6 +196,56 @@ def cmd_blur(args, argv) -> int:
     return 0 if verdict == "verified" else 1
 
 
+def cmd_compare(args, argv) -> int:
+    from gpgpu import compare
+
+    threshold = compare.parse_fail_on(args.fail_on) if args.fail_on is not None else compare.DEFAULT_THRESHOLD
+    run_a = results.load(results.parse_run_ref(args.a, default_db(args)))
+    run_b = results.load(results.parse_run_ref(args.b, default_db(args)))
+    rows = compare.compare_runs(run_a, run_b, threshold)
+    bad = compare.regressions(rows)
+    if args.json:
+        print(json.dumps({"a": run_a["id"], "b": run_b["id"], "threshold": threshold,
+                          "counts": compare.counts(rows), "cells": [r.as_dict() for r in rows]}, indent=1))
+    else:
+        print(compare.table(rows, args.all))
+        print()
+        print(compare.summary_line(rows, run_a, run_b, threshold))
+    return 1 if args.fail_on is not None and bad else 0
+
+
+def cmd_verify(args, argv) -> int:
+    from gpgpu import verify
+
+    bar = ProgressBar(sys.stderr)
+    try:
+        return verify.main(args, argv, sys.stdout, bar.update)
+    finally:
+        bar.close()
+
+
+def cmd_export(args, argv) -> int:
+    from gpgpu import export
+
+    run = results.load(results.parse_run_ref(args.run, default_db(args)))
+    text = export.render(run, args.format)
+    if args.out:
+        export.write(text, args.out)
+        print(f"run {run['id']}: {len(run['cells'])} cells written to {args.out} ({args.format})", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_import(args, argv) -> int:
+    from gpgpu import bench_import
+
+    db = default_db(args)
+    run_id, n = bench_import.import_file(args.file, db, argv)
+    print(f"imported {n} benchmarks from {args.file} as run {run_id} in {db}")
+    return 0
+
+
 def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> int:
     if as_json:
         from gpgpu.ceilings import with_fractions
@@ -156,10 +256,10 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
     print()
     print(tables.cells_table(run, include_ceilings))
     print()
-    blur = tables.pivot_tables(run, "blur", "variant", "radius")
-    if blur:
-        print(blur)
-        print()
+    for pivot in (tables.pivot_tables(run, "blur", "variant", "radius"), tables.conv2d_pivot_tables(run)):
+        if pivot:
+            print(pivot)
+            print()
     flip = tables.access_flip_table(run)
     if flip.count("\n") > 1:  # more than the header: there are reduce sums with an access axis
         print(flip)

@@ -1,0 +1,292 @@
+"""`gpgpu compare A B`: noise-aware comparison of two runs, cell by cell.
+
+Cells are matched by identity: the same cell key, the same device fingerprint (device, driver,
+size, host) and the same timer. Cells timed differently or on another device are *incomparable*,
+never compared. Two verified cells get a verdict from their raw sample sets (`decide`):
+
+- faster / slower: a Mann-Whitney U test (p < ALPHA) and a seeded bootstrap confidence interval
+  of the ratio of medians (excluding 1) agree, the ratio of medians is beyond the noise floor
+  max(threshold, NOISE_K x the larger of the two sides' relative noise), and the ratio of the
+  fastest samples is beyond the threshold in the same direction (slower code slows its best case
+  too; a machine busy with another job slows most samples but rarely all of them). A side's noise
+  is the largest of: its stored IQR/median, its samples' IQR/median and half their 10-90% range
+  over the median, its drift (the median of its last third of samples against its first third),
+  and its device's noise in that run (the median noise of the device's cells: a short cell can
+  catch a disturbed machine in one state and look quiet). Drift between two runs on a shared
+  machine is larger than the spread within one, so the floor is a multiple of the spread.
+- same: otherwise.
+- unknown: too few samples on a side (fewer than MIN_SAMPLES), or a side skipped.
+
+Beyond those: `failed` (not failed in A, failed / crashed / timed out in B: a regression),
+`fixed` (failed in A, verified in B), `skipped` (skipped in both), `only in A` / `only in B`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gpgpu.errors import GpgpuError
+from gpgpu.tables import render
+
+ALPHA = 0.05
+NOISE_K = 3.0
+MIN_SAMPLES = 5
+RESAMPLES = 1000
+DEFAULT_THRESHOLD = 0.05
+FAILED = ("failed", "timeout", "crashed")
+VERDICTS = ("slower", "failed", "faster", "fixed", "same", "unknown", "incomparable", "skipped",
+            "only in A", "only in B")
+FAIL_ON_FORM = "slower:N% (for example slower:5%)"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The verdict on two sample sets. `ratio` is median(B) / median(A): above 1 is slower.
+    `floor` is the relative effect a change had to exceed; `ci` the bootstrap 95% interval of
+    the ratio; `p_value` the two-sided Mann-Whitney U p-value."""
+
+    verdict: str
+    reason: str
+    ratio: float | None = None
+    ci: tuple[float, float] | None = None
+    p_value: float | None = None
+    floor: float | None = None
+    noise_a: float | None = None
+    noise_b: float | None = None
+
+
+def relative_noise(samples: np.ndarray, stored: float | None = None) -> float:
+    """The larger of the stored IQR/median, the samples' IQR/median and their drift."""
+    x = np.asarray(samples, dtype=np.float64)
+    median = float(np.median(x))
+    if median <= 0:
+        return math.inf
+    q10, q25, q75, q90 = np.percentile(x, [10, 25, 75, 90])
+    # the IQR, and half the 10-90% range: a second mode (a core taken by another job for part
+    # of the cell) that holds fewer than a quarter of the samples shows only in the tails
+    noise = max(float(q75 - q25), float(q90 - q10) / 2) / median
+    if x.size >= 9:
+        third = x.size // 3
+        drift = abs(float(np.median(x[-third:])) - float(np.median(x[:third]))) / median
+        noise = max(noise, drift)
+    if stored is not None and math.isfinite(stored):
+        noise = max(noise, float(stored))
+    return noise
+
+
+def mann_whitney_p(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sided p-value of the Mann-Whitney U test: normal approximation with the tie
+    correction and a continuity correction (numpy only)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    n1, n2 = a.size, b.size
+    both = np.concatenate([a, b])
+    order = np.argsort(both, kind="mergesort")
+    ranks = np.empty(both.size, dtype=np.float64)
+    ranks[order] = np.arange(1, both.size + 1)
+    values, inverse, counts = np.unique(both, return_inverse=True, return_counts=True)
+    if values.size < both.size:  # average ranks over ties
+        sums = np.bincount(inverse, weights=ranks)
+        ranks = (sums / counts)[inverse]
+    u = float(ranks[:n1].sum()) - n1 * (n1 + 1) / 2
+    mean = n1 * n2 / 2
+    n = n1 + n2
+    tie_term = float(((counts**3) - counts).sum()) / (n * (n - 1))
+    var = n1 * n2 / 12 * ((n + 1) - tie_term)
+    if var <= 0:
+        return 1.0
+    z = (abs(u - mean) - 0.5) / math.sqrt(var)
+    return float(min(1.0, math.erfc(max(z, 0.0) / math.sqrt(2))))
+
+
+def bootstrap_ratio_ci(a: np.ndarray, b: np.ndarray, resamples: int = RESAMPLES,
+                       seed: int = 0) -> tuple[float, float]:
+    """95% percentile interval of median(B) / median(A) over seeded resamples of both sets."""
+    rng = np.random.default_rng(seed)
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    med_a = np.median(a[rng.integers(0, a.size, (resamples, a.size))], axis=1)
+    med_b = np.median(b[rng.integers(0, b.size, (resamples, b.size))], axis=1)
+    ratios = med_b / med_a
+    low, high = np.percentile(ratios, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def decide(a, b, noise_a: float | None = None, noise_b: float | None = None,
+           threshold: float = DEFAULT_THRESHOLD, seed: int = 0) -> Decision:
+    """faster / slower / same / unknown for B against A, from the raw samples (seconds) and each
+    run's stored relative noise. Pure: the same inputs give the same decision."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size < MIN_SAMPLES or b.size < MIN_SAMPLES:
+        return Decision("unknown", f"too few samples ({a.size} in A, {b.size} in B; need {MIN_SAMPLES})")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))) or a.min() <= 0 or b.min() <= 0:
+        return Decision("unknown", "samples that are not positive finite times")
+    ratio = float(np.median(b) / np.median(a))
+    na, nb = relative_noise(a, noise_a), relative_noise(b, noise_b)
+    floor = max(threshold, NOISE_K * max(na, nb))
+    p = mann_whitney_p(a, b)
+    ci = bootstrap_ratio_ci(a, b, seed=seed)
+    common = {"ratio": ratio, "ci": ci, "p_value": p, "floor": floor, "noise_a": na, "noise_b": nb}
+    effect = f"B/A {ratio:.3f}, 95% CI [{ci[0]:.3f}, {ci[1]:.3f}], p={p:.2g}"
+    significant = p < ALPHA and (ci[0] > 1 or ci[1] < 1)
+    if not significant:
+        return Decision("same", f"{effect}: not significant", **common)
+    best = float(b.min() / a.min())
+    if ratio > 1 + floor and ci[0] > 1:
+        if best <= 1 + threshold:
+            return Decision("same", f"{effect}: but B's fastest sample is as fast as A's (B/A {best:.3f}): "
+                            "interference, not slower code", **common)
+        return Decision("slower", f"{effect}: beyond the noise floor {floor:.0%}", **common)
+    if ratio < 1 / (1 + floor) and ci[1] < 1:
+        if best >= 1 / (1 + threshold):
+            return Decision("same", f"{effect}: but A's fastest sample is as fast as B's (B/A {best:.3f}): "
+                            "interference, not faster code", **common)
+        return Decision("faster", f"{effect}: beyond the noise floor {floor:.0%}", **common)
+    return Decision("same", f"{effect}: within the noise floor {floor:.0%} "
+                    f"(noise A {na:.1%}, B {nb:.1%})", **common)
+
+
+def parse_fail_on(text: str) -> float:
+    """`slower:5%` -> 0.05."""
+    match = re.fullmatch(r"\s*slower:(\d+(?:\.\d*)?|\.\d+)%\s*", text or "")
+    if not match:
+        raise GpgpuError(f"--fail-on must be {FAIL_ON_FORM}; got {text!r}")
+    value = float(match.group(1)) / 100
+    if not 0 < value < 10:
+        raise GpgpuError(f"--fail-on threshold must be between 0% and 1000% ({FAIL_ON_FORM}); got {text!r}")
+    return value
+
+
+@dataclass
+class Row:
+    """One cell key of the comparison."""
+
+    key: str
+    verdict: str
+    reason: str
+    device: str = ""
+    label: str = ""
+    median_a: float | None = None
+    median_b: float | None = None
+    decision: Decision | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["decision"] = asdict(self.decision) if self.decision else None
+        return data
+
+
+def compare_runs(run_a: dict[str, Any], run_b: dict[str, Any],
+                 threshold: float = DEFAULT_THRESHOLD) -> list[Row]:
+    """Every cell key of either run with its verdict, in A's order then B's new keys."""
+    cells_a = {c["key"]: c for c in run_a["cells"]}
+    cells_b = {c["key"]: c for c in run_b["cells"]}
+    noise = (device_noise(run_a), device_noise(run_b))
+    rows = []
+    for key in [*cells_a, *(k for k in cells_b if k not in cells_a)]:
+        rows.append(_compare_cell(key, cells_a.get(key), cells_b.get(key), run_a, run_b, threshold, noise))
+    return rows
+
+
+def device_noise(run: dict[str, Any]) -> dict[str, float]:
+    """Per device, the median relative noise of the run's verified cells: how disturbed the
+    machine was during this run. A short cell can catch the machine in one state (a core taken
+    by another job) and look quiet, so no cell of the device counts as quieter than this."""
+    per: dict[str, list[float]] = {}
+    for c in run["cells"]:
+        if c["status"] == "verified" and len(c.get("samples") or []) >= MIN_SAMPLES:
+            per.setdefault(c["device"], []).append(relative_noise(np.asarray(c["samples"]), c.get("rel_noise")))
+    return {slug: float(np.median(values)) for slug, values in per.items()}
+
+
+def _fingerprint(run: dict[str, Any], slug: str) -> str | None:
+    return (run.get("devices", {}).get(slug) or {}).get("fingerprint")
+
+
+def _compare_cell(key, a, b, run_a, run_b, threshold, noise) -> Row:
+    some = a or b
+    row = Row(key, "", "", device=some["device"], label=_label(some))
+    if a is None or b is None:
+        row.verdict = "only in A" if b is None else "only in B"
+        row.reason = f"{some['status']} in {'A' if b is None else 'B'}"
+        return row
+    row.median_a, row.median_b = a.get("median_s"), b.get("median_s")
+    fa, fb = _fingerprint(run_a, a["device"]), _fingerprint(run_b, b["device"])
+    if fa is None or fb is None or fa != fb:
+        row.verdict = "incomparable"
+        row.reason = (f"device fingerprint differs (A {fa}, B {fb}): another device, driver or host"
+                      if fa and fb else f"no device fingerprint stored in {'A' if fa is None else 'B'}")
+        return row
+    if (a.get("timer") or "") != (b.get("timer") or ""):
+        row.verdict = "incomparable"
+        row.reason = f"timed differently: A by {a.get('timer') or '(none)'}, B by {b.get('timer') or '(none)'}"
+        return row
+    sa, sb = a["status"], b["status"]
+    if sb in FAILED and sa not in FAILED:
+        row.verdict, row.reason = "failed", f"{sa} in A, {sb} in B: {b.get('reason', '')}"
+    elif sa in FAILED and sb == "verified":
+        row.verdict, row.reason = "fixed", f"{sa} in A, verified in B"
+    elif sa in FAILED and sb in FAILED:
+        row.verdict, row.reason = "unknown", f"{sa} in A and {sb} in B: {b.get('reason', '')}"
+    elif sa == "skipped" and sb == "skipped":
+        row.verdict, row.reason = "skipped", b.get("reason", "")
+    elif sa != "verified" or sb != "verified":
+        side, cell = ("A", a) if sa != "verified" else ("B", b)
+        row.verdict, row.reason = "unknown", f"{cell['status']} in {side}: {cell.get('reason', '')}"
+    else:
+        noise_a = max(a.get("rel_noise") or 0.0, noise[0].get(a["device"], 0.0))
+        noise_b = max(b.get("rel_noise") or 0.0, noise[1].get(b["device"], 0.0))
+        decision = decide(a.get("samples") or [], b.get("samples") or [], noise_a, noise_b, threshold)
+        row.decision, row.verdict, row.reason = decision, decision.verdict, decision.reason
+    return row
+
+
+def _label(cell: dict[str, Any]) -> str:
+    from gpgpu import workloads
+    from gpgpu.axes import format_state
+
+    try:
+        axes = workloads.get(cell["workload"]).axes
+    except GpgpuError:  # a workload this version does not know (an imported or newer run)
+        axes = {}
+    return f"{cell['workload']}/{cell['variant']} {format_state(axes, cell['params'])}"
+
+
+def counts(rows: list[Row]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in rows:
+        out[r.verdict] = out.get(r.verdict, 0) + 1
+    return {v: out[v] for v in VERDICTS if v in out}
+
+
+def regressions(rows: list[Row]) -> list[Row]:
+    """What --fail-on fails on: cells slower beyond the threshold and new failures."""
+    return [r for r in rows if r.verdict in ("slower", "failed")]
+
+
+def _ms(seconds: float | None) -> str:
+    return "" if seconds is None else f"{seconds * 1e3:.4g}"
+
+
+def table(rows: list[Row], show_all: bool = False) -> str:
+    shown = [r for r in rows if show_all or r.verdict not in ("same", "skipped")]
+    order = {v: i for i, v in enumerate(VERDICTS)}
+    shown.sort(key=lambda r: order.get(r.verdict, len(order)))
+    body = []
+    for r in shown:
+        d = r.decision
+        body.append([r.verdict, r.device, r.label, _ms(r.median_a), _ms(r.median_b),
+                     f"{d.ratio:.3f}" if d and d.ratio else "",
+                     f"{d.floor:.0%}" if d and d.floor is not None else "", r.reason[:120]])
+    return render(["verdict", "device", "cell", "A ms", "B ms", "B/A", "floor", "why"], body)
+
+
+def summary_line(rows: list[Row], run_a: dict, run_b: dict, threshold: float) -> str:
+    parts = ", ".join(f"{n} {v}" for v, n in counts(rows).items()) or "no cells"
+    return (f"compare run {run_a['id']} ({run_a['database']}) -> run {run_b['id']} ({run_b['database']}), "
+            f"threshold {threshold:.0%}: {parts}")

@@ -1,0 +1,55 @@
+"""`gpgpu export RUN --format json|csv`: a stored run for other tools. JSON holds the run's
+provenance, matrix, devices and every cell (raw samples included); CSV holds one row per cell
+with its params flattened into `param.<axis>` columns (samples as a JSON list in one column)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from gpgpu.ceilings import with_fractions
+from gpgpu.errors import BadInput, GpgpuError
+from gpgpu.results import CELL_COLUMNS
+
+FORMATS = ("json", "csv")
+CSV_COLUMNS = [c for c in CELL_COLUMNS if c not in ("params", "samples", "detail")] + [
+    "ceiling_fraction", "best_fraction"]
+
+
+def render(run: dict[str, Any], fmt: str) -> str:
+    if fmt not in FORMATS:
+        raise BadInput("export format", fmt, list(FORMATS))
+    return to_json(run) if fmt == "json" else to_csv(run)
+
+
+def to_json(run: dict[str, Any]) -> str:
+    keys = ("id", "started", "finished", "status", "command", "seed", "database", "provenance", "matrix", "devices")
+    return json.dumps({**{k: run.get(k) for k in keys}, "cells": with_fractions(run)}, indent=1, default=str) + "\n"
+
+
+def to_csv(run: dict[str, Any]) -> str:
+    cells = with_fractions(run)
+    axes: list[str] = []
+    for c in cells:
+        axes.extend(a for a in c["params"] if a not in axes)
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow([*CSV_COLUMNS, *(f"param.{a}" for a in axes), "samples"])
+    for c in cells:
+        writer.writerow([_value(c.get(k)) for k in CSV_COLUMNS]
+                        + [_value(c["params"].get(a)) for a in axes] + [json.dumps(c.get("samples") or [])])
+    return out.getvalue()
+
+
+def _value(value: Any) -> Any:
+    return "" if value is None else value
+
+
+def write(text: str, path: str | Path) -> None:
+    try:
+        Path(path).write_text(text)
+    except OSError as exc:
+        raise GpgpuError(f"cannot write {path}: {exc.strerror or exc}") from None
