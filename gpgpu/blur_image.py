@@ -56,7 +56,8 @@ def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, 
     square = np.pad(channel, ((0, side - h), (0, side - w)), mode="edge")
     spec = workloads.get("blur")
     params = {"size": side, "radius": radius, "data": "normal", "input": "random", "pixel": "r32f",
-              "host_memory": "copy", "group": "16x16", "weights": "constant", "items_per_thread": 1}
+              "host_memory": "copy", "group": "16x16", "weights": "constant", "items_per_thread": 1,
+              "strip_rows": 64}
     names = spec.variant_axes(variant)
     cell = Cell("blur", variant, device.info.slug, tuple((a, params[a]) for a in names))
     inputs = {"image": np.ascontiguousarray(square, np.float32), "weights": weights.astype(np.float32),

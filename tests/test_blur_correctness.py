@@ -30,7 +30,7 @@ def cases():
                         for group in (("16x16", "32x8") if kernel else (None,)):
                             params = {"size": 64, "radius": radius, "data": data, "input": "random",
                                       "pixel": "r32f", "host_memory": "copy",
-                                      "group": group, "weights": weights, "items_per_thread": 1}
+                                      "group": group, "weights": weights, "items_per_thread": 1, "strip_rows": 7}
                             yield pytest.param(slug, variant, params,
                                                id=f"{slug}-{variant}-r{radius}-{data}-{weights}-{group}")
 
@@ -47,7 +47,8 @@ def storage_and_items_cases():
                 for radius in (1, 8):
                     params = {"size": 64, "radius": radius, "data": "normal", "input": "random", "pixel": pixel,
                               "host_memory": "copy", "group": "16x8" if kernel else None,
-                              "weights": "global" if kernel else None, "items_per_thread": items}
+                              "weights": "global" if kernel else None, "items_per_thread": items,
+                              "strip_rows": 16}
                     yield pytest.param(slug, variant, params, id=f"{slug}-{variant}-r{radius}-{pixel}-ipt{items}")
 
 

@@ -36,6 +36,11 @@ __constant float compiled_weights[TAPS] = {WEIGHT_LIST};
 #define WEIGHT(k) compiled_weights[(k)]
 #endif
 #endif
+#if WEIGHTS_MODE == 2
+#define WEIGHTS_ARG unused_weights  /* the weights parameter's name, to pass it on to helpers */
+#else
+#define WEIGHTS_ARG weights
+#endif
 
 // One pixel's channels as float (pixel_t) and its float / stored access by pixel index.
 #if CHANNELS == 1
@@ -298,3 +303,58 @@ void blur_fused_local(const __global stored_t* src, __global stored_t* dst, WEIG
     for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx];
     PIX_STORE(dst, (size_t)y * width + x, total);
 }
+
+// sliding-private: one kernel, no intermediate image and no local memory. Each work-item walks
+// down a strip of STRIP_ROWS output rows for its ITEMS pixels, keeping the last TAPS row-blurred
+// vectors in private memory (registers once the constant-count loops unroll): per output row it
+// blurs one new input row and sums the TAPS it holds. The same taps in the same order as
+// separable-global, so the results match it.
+#ifdef STRIP_ROWS
+// The row blur of input row yy at x0..x0+ITEMS-1 as one vector: unclamped vector loads in the
+// interior; per pixel with clamped columns at the image's left and right edges.
+inline lanes_t row_blur(const __global stored_t* src, int yy, int x0, int width, WEIGHTS_PARAM) {
+    const __global stored_t* row = src + (size_t)yy * width * CHANNELS;
+    lanes_t total = (lanes_t)(0.0f);
+    if (row_interior(x0, width)) {
+        #pragma unroll
+        for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * VLOAD_STORED(row + (x0 + i - RADIUS) * CHANNELS);
+        return total;
+    }
+    float pixels[LANES];
+    for (int o = 0; o < ITEMS; ++o) {
+        pixel_t sum = (pixel_t)(0.0f);
+        for (int i = 0; i < TAPS; ++i) sum += WEIGHT(i) * PIX_LOAD(row, clamp_index(x0 + o + i - RADIUS, width));
+        MID_STORE(pixels, o, sum);
+    }
+    return VLOAD_MID(pixels);
+}
+
+__kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
+void blur_sliding_private(const __global stored_t* src, __global stored_t* dst, WEIGHTS_PARAM,
+                          const int width, const int height) {
+    const int x0 = get_global_id(0) * ITEMS, y0 = get_global_id(1) * STRIP_ROWS;
+    if (x0 >= width || y0 >= height) return;
+    lanes_t window[TAPS];  // window[j] = row blur of input row y - RADIUS + j
+    // unrolled, so the window lives in registers and the shift is register renaming (1.3x on PoCL)
+    #pragma unroll
+    for (int j = 1; j < TAPS; ++j)
+        window[j] = row_blur(src, clamp_index(y0 - RADIUS + j - 1, height), x0, width, WEIGHTS_ARG);
+    const int y_end = min(y0 + STRIP_ROWS, height);
+    for (int y = y0; y < y_end; ++y) {
+        #pragma unroll
+        for (int j = 0; j < TAPS - 1; ++j) window[j] = window[j + 1];
+        window[TAPS - 1] = row_blur(src, clamp_index(y + RADIUS, height), x0, width, WEIGHTS_ARG);
+        lanes_t total = (lanes_t)(0.0f);
+        #pragma unroll
+        for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * window[j];
+        __global stored_t* out = dst + ((size_t)y * width + x0) * CHANNELS;
+        if (x0 + ITEMS <= width) {
+            VSTORE_STORED(total, out);
+        } else {  // the strip's right edge hangs over the image: store the pixels inside it
+            float pixels[LANES];
+            VSTORE_MID(total, pixels);
+            for (int o = 0; o < width - x0; ++o) PIX_STORE(out, o, MID_LOAD(pixels, o));
+        }
+    }
+}
+#endif

@@ -23,7 +23,7 @@ from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 
-GROUPS = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32")
+GROUPS = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32", "1x1", "8x1", "16x1", "32x1", "64x1", "128x1")
 WEIGHT_SPACES = ("constant", "global", "compile-time")
 PIXELS = ("r32f", "rgba32f", "rgba8")
 CHANNELS = {"r32f": 1, "rgba32f": 4, "rgba8": 4}
@@ -45,6 +45,8 @@ AXES = [
          help="where the weights live: constant memory / UBO, a global buffer, or compile-time constants"),
     Axis("items_per_thread", "int", (1,), minimum=1, maximum=16,
          help="consecutive output pixels along x each work-item writes (the group covers width x items)"),
+    Axis("strip_rows", "int", (64,), minimum=1, maximum=2**13,
+         help="sliding-private: output rows each work-item walks down"),
 ]
 
 LAUNCH_AXES = ("group", "weights", "items_per_thread")
@@ -57,6 +59,9 @@ VARIANTS = [
             LAUNCH_AXES),
     Variant("fused-local", "one kernel: tile plus apron on all sides in local memory, row pass into "
             "a second local array, then the column pass; no intermediate image", LAUNCH_AXES),
+    Variant("sliding-private", "one kernel, no intermediate image, no local memory: each work-item walks "
+            "down a strip of strip_rows rows keeping the last 2r+1 row-blurred values in private memory "
+            "(registers)", LAUNCH_AXES + ("strip_rows",)),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
             "clamp-to-edge sampling", LAUNCH_AXES),
     Variant("linear-sampling", "image passes with pairs of taps merged into one bilinear fetch "
@@ -204,6 +209,10 @@ def own_traffic(cell: Cell) -> Traffic:
     compulsory = WORKLOAD.traffic(cell)
     if cell.variant in ("direct-2d", "fused-local"):
         return compulsory  # tile overlap is re-read through caches, not counted
+    if cell.variant == "sliding-private":  # each strip also reads the 2r input rows around it
+        strip = min(cell.p["strip_rows"], cell.p["size"])
+        reread = compulsory.bytes_read * (strip + 2 * cell.p["radius"]) // strip
+        return Traffic(reread, compulsory.bytes_written, compulsory.flops, kind="copy")
     middle = 4 * CHANNELS[cell.p.get("pixel", "r32f")] * cell.p["size"] ** 2
     return Traffic(compulsory.bytes_read + middle, compulsory.bytes_written + middle, compulsory.flops, kind="copy")
 

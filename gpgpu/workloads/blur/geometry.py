@@ -24,10 +24,11 @@ def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) 
 
 
 def grid(cell: Cell, gx: int, gy: int, items: int = 1) -> tuple[int, int]:
-    """Work-groups along x and y covering the image, `items` pixels along x per work-item (edge
-    groups are partly idle)."""
+    """Work-groups along x and y covering the image, `items` pixels along x per work-item and,
+    for sliding-private, strip_rows rows per work-item along y (edge groups are partly idle)."""
     side = cell.p["size"]
-    return math.ceil(math.ceil(side / items) / gx), math.ceil(side / gy)
+    rows = cell.p["strip_rows"] if cell.variant == "sliding-private" else 1
+    return math.ceil(math.ceil(side / items) / gx), math.ceil(math.ceil(side / rows) / gy)
 
 
 def pixel_bytes(cell: Cell) -> int:

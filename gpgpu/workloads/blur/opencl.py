@@ -22,10 +22,11 @@ KERNEL_FILE = "blur/blur.cl"
 PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
           "separable-local": ("blur_rows_local", "blur_columns_local"),
           "fused-local": ("blur_fused_local",),
+          "sliding-private": ("blur_sliding_private",),
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
 IMAGE_VARIANTS = ("image", "linear-sampling")
-VECTOR_VARIANTS = ("direct-2d", "separable-global")  # several pixels per work-item, as one vector
+VECTOR_VARIANTS = ("direct-2d", "separable-global", "sliding-private")  # several pixels per work-item, as one vector
 VECTOR_LANES = (1, 2, 4, 8, 16)  # OpenCL C vector widths
 FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 
@@ -110,6 +111,8 @@ def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int, items
     pixel = cell.p["pixel"]
     out.update(CHANNELS=CHANNELS[pixel], STORAGE_U8=int(pixel == "rgba8"), ITEMS=items,
                LANES=CHANNELS[pixel] * items)
+    if cell.variant == "sliding-private":
+        out["STRIP_ROWS"] = cell.p["strip_rows"]
     if cell.variant == "linear-sampling":
         out["MERGED"] = len(taps)
         if cell.p["weights"] == "compile-time":
@@ -125,7 +128,7 @@ def _intermediate(device, cell: Cell, side: int):
         order = cl.channel_order.R if channels == 1 else cl.channel_order.RGBA
         fmt = cl.ImageFormat(order, cl.channel_type.FLOAT)
         return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
-    single_pass = cell.variant in ("direct-2d", "fused-local")
+    single_pass = cell.variant in ("direct-2d", "fused-local", "sliding-private")
     return None if single_pass else device.empty((side, side, channels), np.float32)
 
 
