@@ -1,9 +1,11 @@
 """GLSL blur specifics the registry-wide correctness test does not reach: the rgba8 store's
 rounding (half to even) and saturation, widths that items_per_thread does not divide, the
 clamp-to-edge apron in the corners of partial work-groups, shared-memory sizing with items,
-and the rgba8 poison."""
+the rgba8 poison, and sliding-private's strips (bit-equal to separable-global)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -17,7 +19,7 @@ from gpgpu.workloads.spec import Cell
 
 BLUR = get("blur")
 KERNEL_VARIANTS = tuple(blur_glsl.PASSES)
-BUFFER_VARIANTS = ("direct-2d", "separable-global", "separable-local", "fused-local")
+BUFFER_VARIANTS = ("direct-2d", "separable-global", "separable-local", "fused-local", "sliding-private")
 
 
 def glsl_device():
@@ -29,7 +31,8 @@ def glsl_device():
 
 def make_cell(device, variant: str, **overrides) -> Cell:
     params = {"size": 64, "radius": 1, "data": "normal", "input": "random", "pixel": "rgba8",
-              "host_memory": "copy", "group": "8x8", "weights": "global", "items_per_thread": 1, **overrides}
+              "host_memory": "copy", "group": "8x8", "weights": "global", "items_per_thread": 1, "strip_rows": 16,
+              **overrides}
     return Cell("blur", variant, device.info.slug, tuple({a: params[a] for a in BLUR.variant_axes(variant)}.items()))
 
 
@@ -119,5 +122,45 @@ def test_rgba8_output_is_poisoned_before_the_first_launch():
     inputs = BLUR.make_inputs(cell.p, np.random.default_rng(0))
     launch = blur_glsl.setup(cell, device, inputs)
     assert (launch.outputs()["image"] == 255).all()  # every byte 0xFF until a pass writes
+    launch.run()
+    assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.launch_shape).ok
+
+
+# strips of 1 row (the whole window refilled per row), 7 (does not divide 100: the last strip is
+# partial) and 128 (longer than the image: one strip per column, cut at the bottom)
+@pytest.mark.parametrize("strip", [1, 7, 128])
+@pytest.mark.parametrize("pixel, items", [("r32f", 1), ("r32f", 3), ("rgba32f", 3)])
+@pytest.mark.parametrize("data", ["integer", "normal"])
+def test_sliding_private_equals_separable_global(data, pixel, items, strip):
+    """The same row taps and column taps in the same order as separable-global, through a private
+    window instead of an intermediate buffer: the stored floats are the same, bit for bit (integer
+    data is also exact against the float64 reference). A 100-pixel side with group 8x8: neither
+    8 x items nor 8 x strip divides it, so the bottom-right groups are partial."""
+    device = glsl_device()
+    rng = np.random.default_rng(11)
+    cell = make_cell(device, "sliding-private", size=100, radius=8, data=data, pixel=pixel,
+                     items_per_thread=items, strip_rows=strip)
+    inputs = BLUR.make_inputs(cell.p, rng)
+    got, _, launch = blur(device, cell, inputs["image"], inputs["weights64"])
+    base = make_cell(device, "separable-global", size=100, radius=8, data=data, pixel=pixel, items_per_thread=items)
+    want, _, _ = blur(device, base, inputs["image"], inputs["weights64"])
+    np.testing.assert_array_equal(got, want)  # the output was NaN-poisoned: every pixel is written
+    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, launch.launch_shape)
+    assert check.ok, check.detail
+    if data == "integer":
+        assert check.max_abs_err == 0
+    shape = launch.launch_shape
+    assert shape["strip_rows"] == strip
+    assert shape["dispatch"] == [math.ceil(100 / (8 * items)), math.ceil(math.ceil(100 / strip) / 8)]
+    assert shape["group_pixels"] == [8 * items, 8 * strip]
+
+
+def test_sliding_private_dispatch_divides_rows_by_strip():
+    device = glsl_device()
+    cell = make_cell(device, "sliding-private", size=1024, group="16x1", items_per_thread=4, strip_rows=64)
+    inputs = BLUR.make_inputs(cell.p, np.random.default_rng(0))
+    launch = blur_glsl.setup(cell, device, inputs)
+    assert launch.launch_shape["dispatch"] == [16, 16]  # 1024 / (16 x 4) by 1024 / 64
+    assert launch.launch_shape["global_size"] == [256, 16]
     launch.run()
     assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.launch_shape).ok

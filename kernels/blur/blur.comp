@@ -7,13 +7,15 @@
 //   per invocation), SRC_FORMAT and DST_FORMAT (FORMAT_* below), OUT_SCALE (255 where the values
 //   arrive normalised from an RGBA8 texture and leave as rgba8; else 1);
 //   exactly one entry: KERNEL_DIRECT, KERNEL_ROWS, KERNEL_COLUMNS, KERNEL_ROWS_LOCAL,
-//   KERNEL_COLUMNS_LOCAL, KERNEL_FUSED_LOCAL, KERNEL_ROWS_IMAGE, KERNEL_COLUMNS_IMAGE,
-//   KERNEL_ROWS_LINEAR or KERNEL_COLUMNS_LINEAR (the last two with MERGED, WEIGHT_COUNT).
+//   KERNEL_COLUMNS_LOCAL, KERNEL_FUSED_LOCAL, KERNEL_SLIDING_PRIVATE (with STRIP_ROWS),
+//   KERNEL_ROWS_IMAGE, KERNEL_COLUMNS_IMAGE, KERNEL_ROWS_LINEAR or KERNEL_COLUMNS_LINEAR (the
+//   last two with MERGED, WEIGHT_COUNT).
 // Uniforms: width, height. Images are row-major, one element per pixel.
 // Bindings: storage 0 src, 1 dst, 2 weights (mode 1); uniform block 0 weights (mode 0);
 // texture unit 0 the sampled source; image unit 0 the row pass's output (texture entries).
 // Indices are clamped, never read out of range; the dispatch covers the image with work-groups
-// of GROUP_X x GROUP_Y invocations, each GROUP_X * ITEMS pixels wide; edge invocations idle.
+// of GROUP_X x GROUP_Y invocations, each GROUP_X * ITEMS pixels wide (and, sliding-private,
+// GROUP_Y * STRIP_ROWS rows high); edge invocations idle.
 
 #define FORMAT_FLOAT 0    // storage buffer of float (CHANNELS 1) or vec4 (CHANNELS 4), std430
 #define FORMAT_RGBA8 1    // storage buffer of one uint per pixel: R in the low byte, 0..255
@@ -232,6 +234,51 @@ void main() {
         PIXEL total = PIXEL(0.0);
         for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * rows[ly + j][lx * ITEMS + k];
         STORE(x0 + k, y, total);
+    }
+}
+
+#elif defined(KERNEL_SLIDING_PRIVATE)
+// sliding-private: one dispatch, no intermediate, no shared memory (as blur.cl's
+// blur_sliding_private). Each invocation walks down STRIP_ROWS output rows for its ITEMS pixels,
+// keeping the row blurs of the last TAPS input rows in a private array (registers once the
+// constant-count loops unroll): per output row it blurs one new input row (KERNEL_ROWS's taps,
+// same order) and sums the TAPS rows it holds in order j = 0..TAPS-1 (KERNEL_COLUMNS's order), so
+// the result matches separable-global's.
+PIXEL window[TAPS][ITEMS];  // window[j][k]: row blur of input row y - RADIUS + j at x0 + k
+
+// Row blur of input row yy at x0..x0+ITEMS-1 into window[slot]: unclamped loads in the
+// interior, clamped columns at the left and right edges (KERNEL_ROWS).
+void blur_row_into(int slot, int x0, int yy) {
+    if (x0 >= RADIUS && x0 + ITEMS - 1 + RADIUS < width) {
+        for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(x0 + i - RADIUS, yy);
+    } else {
+        for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(clamp_index(x0 + i - RADIUS, width), yy);
+    }
+    for (int k = 0; k < ITEMS; ++k) window[slot][k] = window_sum(k);
+}
+
+// Drop the oldest row: window[j] = window[j + 1] (register renaming once unrolled).
+void shift_window() {
+    for (int j = 0; j < TAPS - 1; ++j)
+        for (int k = 0; k < ITEMS; ++k) window[j][k] = window[j + 1][k];
+}
+
+void main() {
+    const int x0 = first_x(), y0 = row_y() * STRIP_ROWS;
+    if (x0 >= width || y0 >= height) return;
+    // rows y0 - RADIUS .. y0 + RADIUS - 1 into window[1..TAPS-1]; the loop's first shift
+    // moves them to window[0..TAPS-2]
+    for (int j = 1; j < TAPS; ++j) blur_row_into(j, x0, clamp_index(y0 - RADIUS + j - 1, height));
+    const int y_end = min(y0 + STRIP_ROWS, height);
+    for (int y = y0; y < y_end; ++y) {
+        shift_window();
+        blur_row_into(TAPS - 1, x0, clamp_index(y + RADIUS, height));
+        for (int k = 0; k < ITEMS; ++k) {
+            if (x0 + k >= width) break;
+            PIXEL total = PIXEL(0.0);
+            for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * window[j][k];
+            STORE(x0 + k, y, total);
+        }
     }
 }
 

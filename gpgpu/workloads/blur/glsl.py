@@ -4,7 +4,8 @@ pass selected by a KERNEL_* define, on the launch geometry every language shares
 Pixels: r32f as float and rgba32f as vec4 storage-buffer elements (std430), rgba8 as one uint
 per pixel; textures GL_R32F / GL_RGBA32F / GL_RGBA8. Every sum, shared-memory tile and
 intermediate (buffer or texture) is float32, so only the final rgba8 store rounds. Each
-invocation writes `items_per_thread` consecutive pixels along x."""
+invocation writes `items_per_thread` consecutive pixels along x (and, sliding-private, walks
+down `strip_rows` rows: the dispatch is geometry.grid's)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ KERNEL_FILE = "blur/blur.comp"
 PASSES = {"direct-2d": ("KERNEL_DIRECT",), "separable-global": ("KERNEL_ROWS", "KERNEL_COLUMNS"),
           "separable-local": ("KERNEL_ROWS_LOCAL", "KERNEL_COLUMNS_LOCAL"),
           "fused-local": ("KERNEL_FUSED_LOCAL",),
+          "sliding-private": ("KERNEL_SLIDING_PRIVATE",),
           "image": ("KERNEL_ROWS_IMAGE", "KERNEL_COLUMNS_IMAGE"),
           "linear-sampling": ("KERNEL_ROWS_LINEAR", "KERNEL_COLUMNS_LINEAR")}
 TEXTURE_VARIANTS = ("image", "linear-sampling")
@@ -59,6 +61,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     base = {**defines(cell, weights, gx, gy), "CHANNELS": CHANNELS[pixel], "ITEMS": items}
     if cell.variant == "linear-sampling":
         base.update(MERGED=len(weights) // 2, WEIGHT_COUNT=len(weights))
+    strip = _strip_rows(cell)
+    if cell.variant == "sliding-private":
+        base["STRIP_ROWS"] = strip
     programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
                 for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]
 
@@ -88,9 +93,15 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
         launch_shape={"global_size": [bx * gx, by * gy], "local_size": [gx, gy],
                       "dispatch": [bx, by], "items_per_thread": items,
-                      "group_pixels": [gx * items, gy], "serial_chain": serial_chain(cell),
+                      "group_pixels": [gx * items, gy * strip], "serial_chain": serial_chain(cell),
+                      **({"strip_rows": strip} if cell.variant == "sliding-private" else {}),
                       **({"filter_tolerance": FILTER_TOLERANCE} if linear else {})},
     )
+
+
+def _strip_rows(cell: Cell) -> int:
+    """Output rows each invocation walks down: strip_rows for sliding-private, else 1."""
+    return cell.p["strip_rows"] if cell.variant == "sliding-private" else 1
 
 
 def require_shared_memory(cell: Cell, gx: int, gy: int, items: int, limit: int | None) -> int:
@@ -135,7 +146,8 @@ def _output(device, image: np.ndarray) -> Any:
 
 
 def _dispatch(cell: Cell, info, gx: int, gy: int, items: int) -> tuple[int, int]:
-    """The 2-D grid of work-groups, each gx * items pixels wide; one past
+    """The 2-D grid of work-groups, each gx * items pixels wide (and gy * strip_rows rows high
+    for sliding-private: geometry.grid); one past
     GL_MAX_COMPUTE_WORK_GROUP_COUNT is a skip (GL would run nothing and only flag GL_INVALID_VALUE)."""
     bx, by = grid(cell, gx, gy, items)
     max_x, max_y = info.max_dispatch[0], info.max_dispatch[1]
@@ -175,7 +187,7 @@ def _intermediate(device, cell: Cell, image: np.ndarray) -> Any:
     side, channels = image.shape[0], CHANNELS[cell.p.get("pixel", "r32f")]
     if cell.variant in TEXTURE_VARIANTS:
         return _texture(device, side, channels, "f4", cell.variant == "linear-sampling")
-    single_pass = cell.variant in ("direct-2d", "fused-local")
+    single_pass = len(PASSES[cell.variant]) == 1  # direct-2d, fused-local, sliding-private
     return None if single_pass else device.empty((side, side, channels), np.float32)
 
 

@@ -82,6 +82,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                      kernel=reports[0]["kernel"]),
         launch_shape={"global_size": list(global_size), "local_size": list(local_size),
                       "items_per_thread": items, "pixel": pixel, "serial_chain": serial_chain(cell),
+                      **({"strip_rows": cell.p["strip_rows"]} if cell.variant == "sliding-private" else {}),
                       **({"filter_tolerance": FILTER_TOLERANCE, "fetches_per_pass": len(taps)}
                          if cell.variant == "linear-sampling" else {})},
     )
