@@ -1,8 +1,12 @@
 """Warp-specific blur checks: fused-local against the two-pass tile variant bit for bit, the
 clamped apron where the fused window is taller than the image, uint8 rounding and saturation,
-items_per_thread that does not divide the width, and what launch_shape records."""
+items_per_thread that does not divide the width, sliding-private against separable-global bit for
+bit (strips that do not divide the height, that exceed it, one-row strips) and exact across strip
+boundaries, and what launch_shape records."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -20,7 +24,7 @@ pytestmark = pytest.mark.skipif(not WARP_SLUGS, reason="no Warp device here")
 
 def make_cell(slug: str, variant: str, **overrides) -> Cell:
     params = {"size": 64, "radius": 8, "data": "normal", "input": "random", "pixel": "r32f",
-              "host_memory": "copy", "group": "16x8", "weights": "global", "items_per_thread": 1, **overrides}
+              "host_memory": "copy", "group": "16x8", "weights": "global", "items_per_thread": 1, "strip_rows": 16, **overrides}
     return Cell("blur", variant, slug, tuple((a, params[a]) for a in BLUR.variant_axes(variant)))
 
 
@@ -126,7 +130,8 @@ def test_items_per_thread_that_does_not_divide_the_width(slug, variant, items):
     check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, shape)
     assert check.ok, check.detail
     assert shape["items_per_thread"] == items
-    assert shape["group_pixels"] == [16 * items, 8]
+    rows = cell.p["strip_rows"] if variant == "sliding-private" else 1  # a sliding thread covers a strip
+    assert shape["group_pixels"] == [16 * items, 8 * rows]
 
 
 @pytest.mark.parametrize("slug", WARP_SLUGS)
@@ -140,3 +145,47 @@ def test_linear_sampling_records_its_fetches_and_tolerance(slug):
     assert shape["filter_tolerance"] == 1e-3
     err = np.abs(got - separable_reference(inputs["image"], inputs["weights64"])).max()
     assert err <= 1e-3 * np.abs(inputs["image"]).max()
+
+
+@pytest.mark.parametrize("slug", WARP_SLUGS)
+@pytest.mark.parametrize("pixel", ["r32f", "rgba32f", "rgba8"])
+@pytest.mark.parametrize("radius, strip, items, weights", [
+    (8, 7, 1, "global"),  # 64 = 9 * 7 + 1: the last strip is one row
+    (3, 1, 3, "constant"),  # one-row strips: the whole window is prologue each time
+    (1, 100, 2, "compile-time"),  # a strip longer than the image: one strip per column of pixels
+    (8, 16, 16, "global"),  # the widest window: 17 x 16 slots
+])
+def test_sliding_private_equals_separable_global_bit_for_bit(slug, pixel, radius, strip, items, weights):
+    """The same taps in the same order, the row sums kept in registers instead of a float32
+    image: not a bit may change, whatever the strip, items or weights mode, and the strips
+    cover the image (no poisoned pixel left)."""
+    axes = {"pixel": pixel, "radius": radius, "items_per_thread": items, "weights": weights}
+    cell = make_cell(slug, "sliding-private", strip_rows=strip, **axes)
+    inputs = seeded_inputs(cell)
+    want, _ = blur(make_cell(slug, "separable-global", **axes), inputs)
+    got, shape = blur(cell, inputs)
+    assert got.dtype == inputs["image"].dtype and got.shape == inputs["image"].shape
+    assert np.array_equal(got, want)
+    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, shape)
+    assert check.ok, check.detail
+    assert shape["dim"] == [math.ceil(64 / strip), math.ceil(64 / items)]
+    assert shape["strip_rows"] == strip
+
+
+@pytest.mark.parametrize("slug", WARP_SLUGS)
+@pytest.mark.parametrize("strip", [5, 7])
+def test_sliding_private_is_exact_across_strip_boundaries(slug, strip):
+    """Lit pixels on the first and last rows of strips, on the image's top and bottom rows and
+    next to its side edges, radius 5: each strip's prologue (the 2r rows above it, clamped at the
+    top) and its last rows (clamped at the bottom) must spread them exactly as the clamp-to-edge
+    reference. Integer triangle weights on a 0/1 image keep every sum an exact integer (at most 6 * 36^2)."""
+    cell = make_cell(slug, "sliding-private", radius=5, strip_rows=strip, items_per_thread=3, data="integer")
+    image = np.zeros((64, 64), np.float32)
+    for y, x in ((0, 0), (strip - 1, 20), (strip, 21), (2 * strip - 1, 63), (62, 2), (63, 40)):
+        image[y, x] = 1.0
+    w = integer_weights(5)
+    inputs = {"image": image, "weights": w.astype(np.float32), "weights64": w}
+    got, _ = blur(cell, inputs)
+    want = separable_reference(image, w)
+    assert want[strip - 1, 21] > 0 and want[strip, 20] > 0  # the light crosses the strip boundary both ways
+    assert np.array_equal(got.astype(np.float64), want)

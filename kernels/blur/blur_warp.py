@@ -11,7 +11,10 @@ cached on disk by Warp):
 - linear_kernels(radius, mode, baked_merged, pixel): the linear-sampling passes (bilinear fetches
   of merged tap pairs), SIMT like the image passes;
 - tile_kernels(radius, mode, baked, gx, gy, pixel, items): the separable-local and fused-local
-  kernels, tile launches; items is compile-time there (it shapes the tiles).
+  kernels, tile launches; items is compile-time there (it shapes the tiles);
+- sliding_kernels(radius, mode, baked, pixel, items): sliding-private, a SIMT launch over
+  (ceil(height / strip), ceil(width / items)) with a private window of TAPS row-blurred values
+  per pixel; items is compile-time (it sizes the window), strip a runtime argument.
 
 Pixel storage (`pixel`): r32f is a float32 array2d; rgba32f an array2d of wp.vec4 and rgba8 an
 array2d of wp.vec4ub (views of the interleaved (h, w, 4) data). Sums are always float32 (a vec4 for
@@ -386,3 +389,78 @@ def tile_kernels(radius: int, mode: str, baked: Baked | None, gx: int,
 
     return {"blur_rows_local": blur_rows_local, "blur_columns_local": blur_columns_local,
             "blur_fused_local": blur_fused_local}
+
+
+def window_type(radius: int, pixel: str, items: int) -> Any:
+    """sliding-private's private window: TAPS row-blurred values for each of `items` pixels,
+    slot j * items + o holding input row y - radius + j of pixel o. A float32 vector for r32f,
+    a (TAPS * items) x 4 float32 matrix (one vec4 row per slot) for RGBA. Fixed-size value types
+    indexed by constants only (every loop over them is unrolled), so they compile to registers."""
+    slots = (2 * radius + 1) * items
+    if pixel == "r32f":
+        return vector_type(slots)
+    return wp.types.matrix(shape=(slots, 4), dtype=wp.float32)
+
+
+@functools.cache
+def sliding_kernels(radius: int, mode: str, baked: Baked | None = None, pixel: str = "r32f",
+                    items: int = 1) -> dict[str, Any]:
+    """blur_sliding_private of blur.cl: one kernel, no intermediate image, no shared memory.
+    Thread (strip, column) = wp.tid() walks down `strip` output rows (a runtime argument) for
+    its `items` consecutive pixels (compile-time: it sizes the window) and keeps the last TAPS
+    row-blurred values of each pixel in a private window (window_type). Per output row it shifts
+    the window by one row, blurs one new input row into the last slot and sums the TAPS slots:
+    the same taps in the same order as blur_rows + blur_columns, so the result equals
+    separable-global bit for bit. The 2r rows above the strip are blurred first (the prologue is
+    the same loop, without the store). Every loop over taps, items or window slots has a
+    wp.static bound (and the module's max_unroll covers them), so it unrolls, and the window is
+    only ever indexed by constants."""
+    w, p = _Weights(2 * radius + 1, mode, baked), _Pixel(pixel)
+    taps, WT, weight = 2 * radius + 1, w.arg_type, _weight_func(w)
+    IT, VT = p.image, p.value
+    WIN = window_type(radius, pixel, items)
+    slots = taps * items
+    kept = slots - items  # slots that survive a shift by one row
+    name = _module_name("sliding", radius, mode, baked, f"_{pixel}_i{items}")
+
+    @wp.func
+    def row_blur(src: IT, yy: int, x: int, width: int, weights: WT) -> VT:
+        """Input row yy blurred along x at pixel x: unclamped in the interior, as blur_rows."""
+        total = VT(0.0)
+        if x >= radius and x + radius < width:
+            for i in range(wp.static(taps)):
+                total += weight(weights, i) * as_value(src[yy, x + i - radius])
+        else:
+            for i in range(wp.static(taps)):
+                total += weight(weights, i) * as_value(src[yy, wp.clamp(x + i - radius, 0, width - 1)])
+        return total
+
+    @wp.kernel(module=name, enable_backward=False)
+    def blur_sliding_private(src: IT, dst: IT, weights: WT, width: int, height: int, strip: int):
+        ys, xt = wp.tid()
+        x0 = xt * items
+        y0 = ys * strip
+        if x0 >= width or y0 >= height:
+            return
+        y_end = wp.min(y0 + strip, height)
+        window = WIN()
+        # y runs over the 2r prologue rows first: each step brings input row y + r into the window
+        for y in range(y0 - 2 * radius, y_end):
+            for k in range(wp.static(kept)):
+                window[k] = window[k + items]
+            yy = wp.clamp(y + radius, 0, height - 1)
+            for o in range(wp.static(items)):
+                if x0 + o < width:
+                    window[kept + o] = row_blur(src, yy, x0 + o, width, weights)
+            if y >= y0:
+                for o in range(wp.static(items)):
+                    if x0 + o < width:
+                        total = VT(0.0)
+                        for j in range(wp.static(taps)):
+                            total += weight(weights, j) * window[j * items + o]
+                        store(dst, y, x0 + o, total)
+
+    # Loops with a wp.static bound unroll whatever their length in recent Warp; max_unroll makes
+    # the constant-bound loops unroll where that rule does not exist (this module only).
+    blur_sliding_private.module.options["max_unroll"] = max(16, kept, slots)
+    return {"blur_sliding_private": blur_sliding_private}

@@ -4,7 +4,9 @@ Launch geometry: the SIMT variants (direct-2d, separable-global, image, linear-s
 dim = (size, ceil(size / items_per_thread)) threads (y, x), each thread writing items_per_thread
 consecutive pixels along x; on CUDA block_dim is gx * gy of the group axis, but Warp flattens a
 2-D launch, so a block is gx * gy consecutive threads of one row, not a gx x gy rectangle
-(launch_shape says so). separable-local and fused-local are tile launches of (groups_y,
+(launch_shape says so). sliding-private is SIMT too, over dim = (ceil(size / strip_rows),
+ceil(size / items_per_thread)): each thread walks down strip_rows rows of its pixels with the
+row-blurred window in private memory. separable-local and fused-local are tile launches of (groups_y,
 groups_x) blocks that really cover (gx * items_per_thread) x gy pixels. On warp:cpu a kernel runs on one thread
 (effective block_dim 1), so the group axis only shapes the local tiles there and every group
 value is accepted. Warp and the kernels are imported inside setup, so listing this module's
@@ -39,6 +41,7 @@ from gpgpu.workloads.spec import Cell, Launch, Traffic
 PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
           "separable-local": ("blur_rows_local", "blur_columns_local"),
           "fused-local": ("blur_fused_local",),
+          "sliding-private": ("blur_sliding_private",),
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
 PIXELS = ("r32f", "rgba32f", "rgba8")
@@ -68,6 +71,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     io = (_pixels(device, src.arg, pixel), _pixels(device, out, pixel))
     if cell.variant in TILE_VARIANTS:
         run = _local_passes(cell, device, kernels, io, weights, gx, gy, items)
+    elif cell.variant == "sliding-private":
+        run = _sliding_pass(cell, device, kernels[0], io, weights, gx * gy, items)
     else:
         run = _simt_passes(cell, device, kernels, io, weights, gx * gy, items)
 
@@ -124,6 +129,8 @@ def _kernels(cell: Cell, values: np.ndarray, gx: int, gy: int, pixel: str, items
         table = blur_warp.tile_kernels(r, mode, baked, gx, gy, pixel, items)
     elif cell.variant == "linear-sampling":
         table = blur_warp.linear_kernels(r, mode, baked, pixel)
+    elif cell.variant == "sliding-private":
+        table = blur_warp.sliding_kernels(r, mode, baked, pixel, items)
     else:
         table = blur_warp.simt_kernels(r, mode, baked, pixel)
     return [table[name] for name in PASSES[cell.variant]]
@@ -184,6 +191,17 @@ def _simt_passes(cell: Cell, device, kernels: list[Any], io: tuple[Any, Any], we
         columns.launch()
 
     return run
+
+
+def _sliding_pass(cell: Cell, device, kernel: Any, io: tuple[Any, Any], weights, block_dim: int,
+                  items: int) -> Callable[[], None]:
+    """sliding-private: one launch of dim = (ceil(size / strip_rows), ceil(size / items)), each
+    thread walking down strip_rows rows of its `items` pixels (no intermediate image)."""
+    side = cell.p["size"]
+    src, out = io
+    dims = [math.ceil(side / cell.p["strip_rows"]), math.ceil(side / items)]
+    return _replay([device.launch(kernel, dims, [src, out, weights, side, side, cell.p["strip_rows"]],
+                                  block_dim)])
 
 
 def _shape(side: int, pixel: str) -> tuple[int, ...]:
@@ -305,6 +323,15 @@ def _launch_shape(cell: Cell, gx: int, gy: int, block_dim: int, items: int, valu
         if cell.variant == "fused-local":
             shape["apron"] = ("columns through a clamped index table; rows from a window shifted "
                               "inside the image, clamped in the column pass")
+    elif cell.variant == "sliding-private":
+        strip = cell.p["strip_rows"]
+        taps = 2 * cell.p["radius"] + 1
+        shape.update(dim=[math.ceil(side / strip), math.ceil(side / items)], strip_rows=strip,
+                     group_pixels=[gx * items, gy * strip],
+                     block="gx*gy consecutive threads of a row of strips (Warp flattens 2-D launches)",
+                     window=f"{taps} x {items} row-blurred values per thread in private memory "
+                            f"(a fixed-size Warp {'vector' if cell.p.get('pixel', 'r32f') == 'r32f' else 'matrix'}"
+                            f", constant-indexed)")
     else:
         shape.update(dim=[side, math.ceil(side / items)], group_pixels=[gx * items, gy],
                      block="gx*gy consecutive threads of a row (Warp flattens 2-D launches)")
