@@ -72,12 +72,21 @@ typedef float stored_t;
 // loaded and stored at any element offset (vloadn(0, p + offset)), so CPUs get explicit SIMD.
 #if LANES > 1
 typedef XCAT(float, LANES) lanes_t;
+#ifdef __clang__
+// Clang-based compilers (PoCL): a vector type of 4-byte alignment loads in one unaligned SIMD
+// instruction, where vloadn may be assembled lane by lane (1.3x on PoCL's sliding-private).
+typedef float unaligned_lanes_t __attribute__((ext_vector_type(LANES), aligned(4)));
+#define VLOAD_MID(p) (*(const __global unaligned_lanes_t*)(p))
+#else
 #define VLOAD_MID(p) XCAT(vload, LANES)(0, (p))
+#endif
 #define VSTORE_MID(v, p) XCAT(vstore, LANES)((v), 0, (p))
+#define VLOAD_PRIVATE(p) XCAT(vload, LANES)(0, (p))
 #else
 typedef float lanes_t;
 #define VLOAD_MID(p) (*(p))
 #define VSTORE_MID(v, p) (*(p) = (v))
+#define VLOAD_PRIVATE(p) (*(p))
 #endif
 #if STORAGE_U8
 #define VLOAD_STORED(p) XCAT(convert_float, LANES)(XCAT(vload, LANES)(0, (p)))
@@ -326,7 +335,7 @@ inline lanes_t row_blur(const __global stored_t* src, int yy, int x0, int width,
         for (int i = 0; i < TAPS; ++i) sum += WEIGHT(i) * PIX_LOAD(row, clamp_index(x0 + o + i - RADIUS, width));
         MID_STORE(pixels, o, sum);
     }
-    return VLOAD_MID(pixels);
+    return VLOAD_PRIVATE(pixels);
 }
 
 __kernel __attribute__((reqd_work_group_size(GROUP_X, GROUP_Y, 1)))
