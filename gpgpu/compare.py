@@ -13,7 +13,11 @@ never compared. Two verified cells get a verdict from their raw sample sets (`de
   over the median, its drift (the median of its last third of samples against its first third),
   and its device's noise in that run (the median noise of the device's cells: a short cell can
   catch a disturbed machine in one state and look quiet). Drift between two runs on a shared
-  machine is larger than the spread within one, so the floor is a multiple of the spread.
+  machine is larger than the spread within one, so the floor is a multiple of the spread, and
+  it is at least the pair's drift: per device, how far the cells' ratios of medians scatter
+  around their common ratio (DRIFT_K robust standard deviations of the log ratios over every
+  cell both runs verified). A machine that was busier for part of one run scatters the ratios;
+  a change that slows every cell alike shifts them without scattering them, and is still caught.
 - same: otherwise.
 - unknown: too few samples on a side (fewer than MIN_SAMPLES), or a side skipped.
 
@@ -35,6 +39,8 @@ from gpgpu.tables import render
 
 ALPHA = 0.05
 NOISE_K = 3.0
+DRIFT_K = 3.0
+DRIFT_MIN_CELLS = 8  # fewer matched cells on a device: no drift estimate
 MIN_SAMPLES = 5
 RESAMPLES = 1000
 DEFAULT_THRESHOLD = 0.05
@@ -116,9 +122,10 @@ def bootstrap_ratio_ci(a: np.ndarray, b: np.ndarray, resamples: int = RESAMPLES,
 
 
 def decide(a, b, noise_a: float | None = None, noise_b: float | None = None,
-           threshold: float = DEFAULT_THRESHOLD, seed: int = 0) -> Decision:
-    """faster / slower / same / unknown for B against A, from the raw samples (seconds) and each
-    run's stored relative noise. Pure: the same inputs give the same decision."""
+           threshold: float = DEFAULT_THRESHOLD, seed: int = 0, drift: float = 0.0) -> Decision:
+    """faster / slower / same / unknown for B against A, from the raw samples (seconds), each
+    run's stored relative noise and the pair's relative drift on the device (pair_drift).
+    Pure: the same inputs give the same decision."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.size < MIN_SAMPLES or b.size < MIN_SAMPLES:
@@ -127,7 +134,7 @@ def decide(a, b, noise_a: float | None = None, noise_b: float | None = None,
         return Decision("unknown", "samples that are not positive finite times")
     ratio = float(np.median(b) / np.median(a))
     na, nb = relative_noise(a, noise_a), relative_noise(b, noise_b)
-    floor = max(threshold, NOISE_K * max(na, nb))
+    floor = max(threshold, NOISE_K * max(na, nb), drift)
     p = mann_whitney_p(a, b)
     ci = bootstrap_ratio_ci(a, b, seed=seed)
     common = {"ratio": ratio, "ci": ci, "p_value": p, "floor": floor, "noise_a": na, "noise_b": nb}
@@ -186,11 +193,32 @@ def compare_runs(run_a: dict[str, Any], run_b: dict[str, Any],
     """Every cell key of either run with its verdict, in A's order then B's new keys."""
     cells_a = {c["key"]: c for c in run_a["cells"]}
     cells_b = {c["key"]: c for c in run_b["cells"]}
-    noise = (device_noise(run_a), device_noise(run_b))
+    noise = (device_noise(run_a), device_noise(run_b), pair_drift(cells_a, cells_b))
     rows = []
     for key in [*cells_a, *(k for k in cells_b if k not in cells_a)]:
         rows.append(_compare_cell(key, cells_a.get(key), cells_b.get(key), run_a, run_b, threshold, noise))
     return rows
+
+
+def pair_drift(cells_a: dict[str, dict], cells_b: dict[str, dict]) -> dict[str, float]:
+    """Per device, the relative effect that the scatter between the two runs alone explains:
+    exp(DRIFT_K x robust sd of log(median B / median A)) - 1 over the cells both runs verified.
+    The scatter is taken about the common ratio, so a uniform shift (every cell 1.5x slower)
+    leaves it near zero and stays visible."""
+    logs: dict[str, list[float]] = {}
+    for key, a in cells_a.items():
+        b = cells_b.get(key)
+        if b is None or a["status"] != "verified" or b["status"] != "verified":
+            continue
+        if (a.get("median_s") or 0) > 0 and (b.get("median_s") or 0) > 0:
+            logs.setdefault(a["device"], []).append(math.log(b["median_s"] / a["median_s"]))
+    drift = {}
+    for device, values in logs.items():
+        if len(values) >= DRIFT_MIN_CELLS:
+            x = np.asarray(values)
+            sigma = 1.4826 * float(np.median(np.abs(x - np.median(x))))
+            drift[device] = math.exp(DRIFT_K * sigma) - 1
+    return drift
 
 
 def device_noise(run: dict[str, Any]) -> dict[str, float]:
@@ -241,7 +269,8 @@ def _compare_cell(key, a, b, run_a, run_b, threshold, noise) -> Row:
     else:
         noise_a = max(a.get("rel_noise") or 0.0, noise[0].get(a["device"], 0.0))
         noise_b = max(b.get("rel_noise") or 0.0, noise[1].get(b["device"], 0.0))
-        decision = decide(a.get("samples") or [], b.get("samples") or [], noise_a, noise_b, threshold)
+        decision = decide(a.get("samples") or [], b.get("samples") or [], noise_a, noise_b, threshold,
+                          drift=noise[2].get(a["device"], 0.0))
         row.decision, row.verdict, row.reason = decision, decision.verdict, decision.reason
     return row
 
@@ -288,5 +317,8 @@ def table(rows: list[Row], show_all: bool = False) -> str:
 
 def summary_line(rows: list[Row], run_a: dict, run_b: dict, threshold: float) -> str:
     parts = ", ".join(f"{n} {v}" for v, n in counts(rows).items()) or "no cells"
-    return (f"compare run {run_a['id']} ({run_a['database']}) -> run {run_b['id']} ({run_b['database']}), "
+    drift = pair_drift({c["key"]: c for c in run_a["cells"]}, {c["key"]: c for c in run_b["cells"]})
+    drifts = ", ".join(f"{d} {v:.0%}" for d, v in sorted(drift.items()))
+    return ((f"drift floor between the runs: {drifts}\n" if drifts else "")
+            + f"compare run {run_a['id']} ({run_a['database']}) -> run {run_b['id']} ({run_b['database']}), "
             f"threshold {threshold:.0%}: {parts}")
