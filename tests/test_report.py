@@ -17,7 +17,8 @@ import pytest
 
 from gpgpu import backends
 from gpgpu.report import build_report, data, plots
-from gpgpu.results import Results
+from gpgpu.report.sections import num
+from gpgpu.results import Results, load, parse_run_ref
 from gpgpu.workloads.spec import Cell
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -240,9 +241,13 @@ def test_reference_run_reports_rooflines_with_roofs(tmp_path):
     html, md = paths.html.read_text(), paths.markdown.read_text()
     assert_self_contained(html, md, tmp_path)
     assert "opencl read roof" not in md  # legend text lives in the PNG, the table in both
-    assert "| opencl | opencl:pocl:cpu-rocketlake | 30.6 | 23.6 | 14.9 |" in md  # the measured ceilings
+    run = load(parse_run_ref(str(REFERENCE)))
+    roofs = [r for line in data.rooflines(run) for r in line.roofs if r.device == "opencl:pocl:cpu-rocketlake"]
+    assert roofs and all((roofs[0].read, roofs[0].copy, roofs[0].fma))  # the reference run measured all three
+    r = roofs[0]
+    assert f"| opencl | opencl:pocl:cpu-rocketlake | {num(r.read)} | {num(r.copy)} | {num(r.fma)} |" in md
     assert "roofline-cpu-vm.png" in md and "blur.png" in md
-    assert "Provenance" in html and "b3dbd7748102aba76c38b9f056b2aa1dde81f934" in html
+    assert "Provenance" in html and run["provenance"]["commit"]["id"] in html
 
 
 @pytest.fixture(scope="module")
