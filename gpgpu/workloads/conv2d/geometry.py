@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from gpgpu.errors import Skip
-from gpgpu.workloads.conv2d import mask_side, parse_group
+
+# the group axis and the grid are blur's: one work-item per output pixel, the same "WxH" shapes
+from gpgpu.workloads.blur.geometry import grid, group_shape  # noqa: F401
+from gpgpu.workloads.conv2d import mask_side
 from gpgpu.workloads.spec import Cell
 
 MASK_MODE = {"constant": 0, "global": 1, "compile-time": 2}
-
-
-def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) -> tuple[int, int]:
-    """The group axis as (width, height), or a Skip naming the device limit it breaks."""
-    gx, gy = parse_group(cell.p["group"])
-    if max_group is not None and gx * gy > max_group:
-        raise Skip(f"group={cell.p['group']} ({gx * gy} work-items) exceeds the device's "
-                   f"max work-group size ({max_group})")
-    if max_sizes and (gx > max_sizes[0] or gy > max_sizes[1]):
-        raise Skip(f"group={cell.p['group']} exceeds the per-dimension limits {max_sizes[:2]}")
-    return gx, gy
-
-
-def grid(cell: Cell, gx: int, gy: int) -> tuple[int, int]:
-    """Work-groups along x and y covering the image (edge groups are partly idle)."""
-    side = cell.p["size"]
-    return math.ceil(side / gx), math.ceil(side / gy)
 
 
 def tile_bytes(cell: Cell, gx: int, gy: int) -> int:
