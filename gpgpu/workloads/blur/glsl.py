@@ -168,17 +168,23 @@ def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
 
 def _weights(device, cell: Cell, weights: np.ndarray) -> Callable[[], None]:
     """Upload the weights where WEIGHTS_MODE reads them; return what binds them before a pass."""
-    mode = cell.p["weights"]
+    return bind_table(device, weights, cell.p["weights"], WEIGHTS_SSBO, WEIGHTS_UBO)
+
+
+def bind_table(device, values: np.ndarray, mode: str, ssbo_binding: int, ubo_binding: int) -> Callable[[], None]:
+    """A small float table (weights, a mask) where the shader's mode reads it: nothing for
+    compile-time constants, a storage buffer for "global", a uniform block for "constant".
+    Returns what binds it before a dispatch."""
     if mode == "compile-time":
-        return lambda: None  # baked into the shader as WEIGHT_LIST
+        return lambda: None  # baked into the shader source
     if mode == "global":
-        ssbo = device.input_buffer(weights, "copy")
-        return lambda: ssbo.arg.bind_to_storage_buffer(WEIGHTS_SSBO)
-    # std140 vec4 array: pad the taps to a whole number of vec4s
-    padded = np.zeros(-(-len(weights) // 4) * 4, np.float32)
-    padded[:len(weights)] = weights
+        ssbo = device.input_buffer(values, "copy")
+        return lambda: ssbo.arg.bind_to_storage_buffer(ssbo_binding)
+    # std140 vec4 array: pad the values to a whole number of vec4s
+    padded = np.zeros(-(-len(values) // 4) * 4, np.float32)
+    padded[:len(values)] = values
     ubo = device.ctx.buffer(padded.tobytes())
-    return lambda: ubo.bind_to_uniform_block(WEIGHTS_UBO)
+    return lambda: ubo.bind_to_uniform_block(ubo_binding)
 
 
 def _intermediate(device, cell: Cell, image: np.ndarray) -> Any:

@@ -10,6 +10,7 @@ import numpy as np
 
 from gpgpu import occupancy
 from gpgpu.errors import Skip
+from gpgpu.workloads.blur.glsl import bind_table
 from gpgpu.workloads.conv2d import own_traffic
 from gpgpu.workloads.conv2d.geometry import defines, grid, group_shape, require_local_memory
 from gpgpu.workloads.reduce.host import require_host_memory
@@ -70,17 +71,7 @@ def _dispatch(cell: Cell, info, gx: int, gy: int) -> tuple[int, int]:
 
 def _mask(device, cell: Cell, mask: np.ndarray) -> Callable[[], None]:
     """Upload the mask where MASK_MODE reads it; return what binds it before a dispatch."""
-    mode = cell.p["mask_memory"]
-    if mode == "compile-time":
-        return lambda: None  # baked into the shader as MASK_LIST
-    if mode == "global":
-        ssbo = device.input_buffer(mask, "copy")
-        return lambda: ssbo.arg.bind_to_storage_buffer(MASK_SSBO)
-    # std140 vec4 array: pad the taps to a whole number of vec4s
-    padded = np.zeros(-(-len(mask) // 4) * 4, np.float32)
-    padded[:len(mask)] = mask
-    ubo = device.ctx.buffer(padded.tobytes())
-    return lambda: ubo.bind_to_uniform_block(MASK_UBO)
+    return bind_table(device, mask, cell.p["mask_memory"], MASK_SSBO, MASK_UBO)
 
 
 def _runner(cell: Cell, program, src, out, bind_mask: Callable[[], None],
