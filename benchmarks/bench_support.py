@@ -11,7 +11,7 @@ import pytest
 
 from gpgpu import backends, workloads
 from gpgpu.errors import Skip
-from gpgpu.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads.spec import Cell, Check, Launch, Workload
 
 SEED = 1234

@@ -8,9 +8,10 @@ import os
 import sys
 from typing import Any
 
-from gpgpu import matrix as matrix_mod
-from gpgpu import results, runner, tables
-from gpgpu.axes import parse_set_option
+from gpgpu.harness import matrix as matrix_mod
+from gpgpu.harness import results, runner
+from gpgpu.readout import tables
+from gpgpu.workloads.axes import parse_set_option
 from gpgpu.errors import GpgpuError
 
 EXIT_USAGE = 2
@@ -43,8 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="measure a benchmark matrix")
     source = run.add_mutually_exclusive_group()
-    source.add_argument("--quick", action="store_true", help="the quick preset (benchmarks/quick.toml)")
-    source.add_argument("--matrix", help="a matrix file (benchmarks/quick.toml, cpu.toml, gpu.toml, ...)")
+    source.add_argument("--quick", action="store_true", help="the quick preset (benchmarks/presets/quick.toml)")
+    source.add_argument("--matrix", help="a matrix file, or a preset name (quick, cpu, gpu, gpu-headline, ...)")
     run.add_argument("--workload", action="append", default=[], help="only this workload (repeatable)")
     run.add_argument("--variant", action="append", default=[], help="only this variant (repeatable)")
     run.add_argument("--backend", action="append", default=[], help="only this backend (repeatable)")
@@ -172,7 +173,7 @@ def cmd_show(args, argv) -> int:
 
 
 def cmd_report(args, argv) -> int:
-    from gpgpu.report import build_report
+    from gpgpu.readout.report import build_report
 
     paths = build_report(default_db(args), args.run, args.out, baseline=args.baseline)
     print(f"{paths.html}\n{paths.markdown} (+ {len(paths.images)} PNG)")
@@ -180,7 +181,8 @@ def cmd_report(args, argv) -> int:
 
 
 def cmd_blur(args, argv) -> int:
-    from gpgpu import blur_image, imageio
+    from gpgpu.commands import blur_image
+    from gpgpu.workloads import imageio
 
     picture = imageio.read(args.input)
     device = blur_image.open_device(args.backend, args.device)
@@ -197,7 +199,7 @@ def cmd_blur(args, argv) -> int:
 
 
 def cmd_compare(args, argv) -> int:
-    from gpgpu import compare
+    from gpgpu.readout import compare
 
     threshold = compare.parse_fail_on(args.fail_on) if args.fail_on is not None else compare.DEFAULT_THRESHOLD
     run_a = results.load(results.parse_run_ref(args.a, default_db(args)))
@@ -215,7 +217,7 @@ def cmd_compare(args, argv) -> int:
 
 
 def cmd_verify(args, argv) -> int:
-    from gpgpu import verify
+    from gpgpu.commands import verify
 
     bar = ProgressBar(sys.stderr)
     try:
@@ -225,7 +227,7 @@ def cmd_verify(args, argv) -> int:
 
 
 def cmd_export(args, argv) -> int:
-    from gpgpu import export
+    from gpgpu.commands import export
 
     run = results.load(results.parse_run_ref(args.run, default_db(args)))
     text = export.render(run, args.format)
@@ -238,7 +240,7 @@ def cmd_export(args, argv) -> int:
 
 
 def cmd_import(args, argv) -> int:
-    from gpgpu import bench_import
+    from gpgpu.commands import bench_import
 
     db = default_db(args)
     run_id, n = bench_import.import_file(args.file, db, argv)
@@ -248,7 +250,7 @@ def cmd_import(args, argv) -> int:
 
 def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> int:
     if as_json:
-        from gpgpu.ceilings import with_fractions
+        from gpgpu.readout.ceilings import with_fractions
 
         print(json.dumps({**run, "cells": with_fractions(run)}, indent=1, default=str))
         return 0

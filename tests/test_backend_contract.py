@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from conftest import open_all, selected_backends
 
-from gpgpu import backends, kernelsrc
+from gpgpu import backends
+from gpgpu.backends import kernelsrc
 from gpgpu.errors import KernelBuildError
 
 HERE = Path(__file__).resolve().parent

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from conftest import kernel_device_slugs, open_all
 
-from gpgpu import blur_image, imageio
+from gpgpu.commands import blur_image
+from gpgpu.workloads import imageio
 from gpgpu.errors import GpgpuError
 from gpgpu.workloads.blur import separable_reference
 
@@ -100,7 +101,7 @@ def test_gpgpu_run_takes_an_image_as_the_input_of_blur_cells(astronaut_png, tmp_
                              "--set", "data=normal,integer", "--db", str(db)],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    from gpgpu.results import load, parse_run_ref
+    from gpgpu.harness.results import load, parse_run_ref
 
     cells = load(parse_run_ref(str(db)))["cells"]
     assert cells and all(c["params"]["input"] == str(astronaut_png) for c in cells)

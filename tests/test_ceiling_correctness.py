@@ -8,7 +8,7 @@ import pytest
 from conftest import kernel_device_slugs, open_all
 
 from gpgpu.backends.base import DeviceInfo
-from gpgpu.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import ceiling, get
 from gpgpu.workloads.spec import Cell
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gpgpu import backends
-from gpgpu.compare import compare_runs, decide, mann_whitney_p, parse_fail_on
+from gpgpu.readout.compare import compare_runs, decide, mann_whitney_p, parse_fail_on
 from gpgpu.errors import GpgpuError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -259,7 +259,7 @@ def test_pair_drift_ignores_a_uniform_shift_and_widens_with_scatter():
         return {f"k{i}": {"device": "d", "status": "verified", "median_s": m} for i, m in enumerate(medians)}
 
     base = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
-    from gpgpu.compare import pair_drift
+    from gpgpu.readout.compare import pair_drift
 
     assert pair_drift(cells(base), cells([1.5 * m for m in base]))["d"] < 1e-9  # a real slowdown stays visible
     scattered = [m * f for m, f in zip(base, [0.6, 1.7, 1.0, 0.8, 1.3, 2.0, 0.7, 1.1, 0.9, 1.5])]

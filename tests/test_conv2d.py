@@ -10,7 +10,7 @@ import pytest
 from conftest import open_all
 
 from gpgpu import backends
-from gpgpu.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import get
 from gpgpu.workloads.conv2d import MASKS, correlate_reference, make_mask, split_errors, tolerance
 from gpgpu.workloads.spec import Cell
@@ -201,7 +201,7 @@ def test_traffic_is_compulsory_with_2k2_flops():
 
 
 def test_variant_by_mask_pivot_keeps_the_best_group():
-    from gpgpu.tables import conv2d_pivot_tables
+    from gpgpu.readout.tables import conv2d_pivot_tables
 
     def cell(variant, mask, gbps, group):
         return {"workload": "conv2d", "variant": variant, "device": "opencl:x:y", "status": "verified",

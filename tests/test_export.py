@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gpgpu.results import load, parse_run_ref
+from gpgpu.harness.results import load, parse_run_ref
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE = ROOT / "reports" / "reference" / "cpu-2core" / "quick.sqlite"

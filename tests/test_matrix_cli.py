@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from gpgpu import matrix
+from gpgpu.harness import matrix
 from gpgpu.errors import GpgpuError
 from gpgpu.workloads import get
 

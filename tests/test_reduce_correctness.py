@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import open_all
 
-from gpgpu.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import get
 from gpgpu.workloads.spec import Cell
 

@@ -3,7 +3,7 @@ import sqlite3
 import pytest
 
 from gpgpu.errors import GpgpuError
-from gpgpu.results import SCHEMA_VERSION, Results, load, parse_run_ref
+from gpgpu.harness.results import SCHEMA_VERSION, Results, load, parse_run_ref
 from gpgpu.workloads.spec import Cell, Traffic
 
 CELL = Cell("reduce", "tree-local", "opencl:x:y", (("n", 1024), ("op", "sum")))

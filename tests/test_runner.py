@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from gpgpu import backends
-from gpgpu.results import load, parse_run_ref
+from gpgpu.harness.results import load, parse_run_ref
 
 ROOT = Path(__file__).resolve().parent.parent
 needs_opencl = pytest.mark.skipif(backends.availability("opencl") is not None,

@@ -1,4 +1,4 @@
-from gpgpu.tables import access_flip_table, cells_table
+from gpgpu.readout.tables import access_flip_table, cells_table
 
 
 def cell(device, variant, access, gbps, n=2**20):
@@ -30,7 +30,7 @@ def test_cells_table_shows_failures_with_reasons():
 
 
 def test_blur_pivot_is_variant_by_radius_per_device():
-    from gpgpu.tables import pivot_tables
+    from gpgpu.readout.tables import pivot_tables
 
     def blur(variant, radius, gbps, group="16x16"):
         return {"workload": "blur", "variant": variant, "device": "opencl:x:y", "status": "verified",

@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu import kernelsrc
+from gpgpu.backends import kernelsrc
 from gpgpu.backends import missing_extra
 from gpgpu.backends.base import (
     Device,

@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.axes import Axis, format_state
+from gpgpu.workloads.axes import Axis, format_state
 from gpgpu.errors import BadInput, Skip
 
 

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from gpgpu.axes import Axis
+from gpgpu.workloads.axes import Axis
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
@@ -101,7 +101,7 @@ def image_from_file(path: str, side: int, integer: bool, pixel: str = "r32f") ->
     """The file's stored values (no colour conversion), centre-cropped or edge-padded to
     side x side: its first channel for r32f, RGBA for the others (grey replicated, a missing
     alpha opaque); rgba8 as 0..255 integers, the exact integer case quantised to 0..15."""
-    from gpgpu import imageio
+    from gpgpu.workloads import imageio
 
     pixels = imageio.read(path).pixels
     rows = _fit(pixels.shape[0], side)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.blur import CHANNELS, PIXELS, merged_taps, own_traffic, serial_chain
 from gpgpu.workloads.blur.geometry import (

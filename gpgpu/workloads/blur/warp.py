@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import kernelsrc
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.blur import CHANNELS, merged_taps, own_traffic, parse_group, serial_chain
 from gpgpu.workloads.blur.geometry import (
@@ -120,7 +121,7 @@ def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
 
 def _kernels(cell: Cell, values: np.ndarray, gx: int, gy: int, pixel: str, items: int) -> list[Any]:
     """The variant's kernels from the factory keyed by its compile-time constants."""
-    from kernels.blur import blur_warp
+    blur_warp = kernelsrc.warp_module("blur/blur_warp.py")
 
     r, mode = cell.p["radius"], cell.p["weights"]
     # float(np.float32) is exact, so the baked constants equal the buffer bit for bit
@@ -140,7 +141,7 @@ def _weights_arg(cell: Cell, device, values: np.ndarray) -> Any:
     """"constant": the values by value in the kernel's parameter space (Warp has no constant
     memory space; see blur_warp); otherwise a device array ("compile-time" leaves it unused)."""
     if cell.p["weights"] == "constant":
-        from kernels.blur import blur_warp
+        blur_warp = kernelsrc.warp_module("blur/blur_warp.py")
 
         return blur_warp.vector_type(len(values))(*[float(w) for w in values])
     return device.input_buffer(values, "copy").arg
@@ -301,7 +302,7 @@ def _shared_bytes(cell: Cell, gx: int, gy: int, items: int) -> int:
     width = gx * items
     if cell.variant not in TILE_VARIANTS:
         return 0
-    from kernels.blur.blur_warp import fused_band_length
+    fused_band_length = kernelsrc.warp_module("blur/blur_warp.py").fused_band_length
 
     r, pixel = cell.p["radius"], cell.p.get("pixel", "r32f")
     stored = 4 if pixel == "rgba8" else 4 * CHANNELS[pixel]  # rgba8 tiles stay uint8

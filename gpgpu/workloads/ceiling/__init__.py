@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from gpgpu.axes import Axis
+from gpgpu.workloads.axes import Axis
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 

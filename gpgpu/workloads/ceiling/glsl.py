@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import occupancy
 from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups
 from gpgpu.workloads.reduce.geometry import require_local_size
 from gpgpu.workloads.spec import Cell, Launch

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import kernelsrc
+from gpgpu.backends import occupancy
 from gpgpu.workloads.ceiling import (
     FMA_C,
     FMA_CHAINS,
@@ -29,7 +30,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     require_vector_width(cell, (4,), "the Warp ceiling kernels load wp.vec4 only")
     import warp as wp
 
-    from kernels.ceiling import ceiling_warp as kernels
+    kernels = kernelsrc.warp_module("ceiling/ceiling_warp.py")
 
     p, info = cell.p, device.info
     ls = p["local_size"]

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from gpgpu.axes import Axis
+from gpgpu.workloads.axes import Axis
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 

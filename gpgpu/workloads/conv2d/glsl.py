@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.blur.glsl import bind_table
 from gpgpu.workloads.conv2d import own_traffic

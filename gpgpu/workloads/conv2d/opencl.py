@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.conv2d import own_traffic
 from gpgpu.workloads.conv2d.geometry import defines, grid, group_shape, require_local_memory

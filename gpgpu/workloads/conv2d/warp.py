@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import kernelsrc
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.conv2d import mask_side, own_traffic, parse_group
 from gpgpu.workloads.conv2d.geometry import grid, group_shape, require_local_memory, tile_bytes
@@ -83,7 +84,7 @@ def _group(cell: Cell, device) -> tuple[int, int]:
 
 def _kernel(cell: Cell, mask: np.ndarray, gx: int, gy: int) -> Any:
     """The variant's kernel from the factory keyed by its compile-time constants."""
-    from kernels.conv2d import conv2d_warp
+    conv2d_warp = kernelsrc.warp_module("conv2d/conv2d_warp.py")
 
     r, mode = mask_side(cell) // 2, cell.p["mask_memory"]
     # float(np.float32) is exact, so the baked constants equal the buffer bit for bit
@@ -98,7 +99,7 @@ def _mask_arg(cell: Cell, device, mask: np.ndarray) -> Any:
     memory space; see conv2d_warp); otherwise a flat device array ("compile-time" leaves it unread)."""
     flat = mask.astype(np.float32).reshape(-1)
     if cell.p["mask_memory"] == "constant":
-        from kernels.conv2d import conv2d_warp
+        conv2d_warp = kernelsrc.warp_module("conv2d/conv2d_warp.py")
 
         return conv2d_warp.mask_type(mask_side(cell) // 2)(*[float(m) for m in flat])
     return device.input_buffer(flat, "copy").arg

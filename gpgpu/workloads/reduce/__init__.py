@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from gpgpu.axes import Axis
+from gpgpu.workloads.axes import Axis
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload

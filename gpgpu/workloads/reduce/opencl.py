@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce.geometry import (
     Plan,

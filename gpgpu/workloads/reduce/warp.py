@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import occupancy
+from gpgpu.backends import kernelsrc
+from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size, require_vector_width
 from gpgpu.workloads.reduce.host import end_to_end, kernel_launch, require_host_memory
@@ -24,7 +25,7 @@ WARP_SIZE = 32
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Pass 1 of the variant (plus pass 2 for two-pass plans), enqueue-only `run`."""
-    from kernels.reduce import reduce_warp as kernels
+    kernels = kernelsrc.warp_module("reduce/reduce_warp.py")
 
     p, info = cell.p, device.info
     _check_device(cell, device)

@@ -15,10 +15,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from gpgpu import provenance
+from gpgpu.harness import provenance
 from gpgpu.errors import GpgpuError
-from gpgpu.results import Results
-from gpgpu.stats import Stats
+from gpgpu.harness.results import Results
+from gpgpu.harness.stats import Stats
 from gpgpu.workloads.spec import Cell, Traffic
 
 TIMER = "wall+sync"

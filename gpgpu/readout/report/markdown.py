@@ -3,7 +3,7 @@ file written beside the .md file."""
 
 from __future__ import annotations
 
-from gpgpu.report.document import Document, Figure, Section, Table, Text
+from gpgpu.readout.report.document import Document, Figure, Section, Table, Text
 
 
 def render(doc: Document) -> str:

@@ -26,7 +26,7 @@ def package_versions() -> dict[str, str]:
 
 
 def git_commit() -> dict[str, object]:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parent.parent.parent  # the work tree, when there is one
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                                 text=True, timeout=10).stdout.strip()

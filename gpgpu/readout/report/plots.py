@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu.report.data import Comparison, Curve, Roofline, sort_values
+from gpgpu.readout.report.data import Comparison, Curve, Roofline, sort_values
 
 DPI = 100
 # One colour per backend in every plot of a report, so OpenCL is the same blue everywhere.

@@ -1,4 +1,4 @@
-"""The report's content: each function turns one kind of data (gpgpu.report.data) into a section
+"""The report's content: each function turns one kind of data (gpgpu.readout.report.data) into a section
 of text, tables and figures. Wording and number formats live here, markup does not."""
 
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from gpgpu.report import data, pictures, plots
-from gpgpu.report.document import Document, Figure, Section, Table, Text, slug
+from gpgpu.readout.report import data, pictures, plots
+from gpgpu.readout.report.document import Document, Figure, Section, Table, Text, slug
 
 MAX_ROOFLINE_ROWS = 20  # the plot has every cell; the table names the ones nearest their roof
 MAX_RATIO_ROWS = 60

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from gpgpu.errors import GpgpuError
-from gpgpu.tables import render
+from gpgpu.readout.tables import render
 
 ALPHA = 0.05
 NOISE_K = 3.0
@@ -277,7 +277,7 @@ def _compare_cell(key, a, b, run_a, run_b, threshold, noise) -> Row:
 
 def _label(cell: dict[str, Any]) -> str:
     from gpgpu import workloads
-    from gpgpu.axes import format_state
+    from gpgpu.workloads.axes import format_state
 
     try:
         axes = workloads.get(cell["workload"]).axes

@@ -8,11 +8,12 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from gpgpu import backends, provenance, workloads
+from gpgpu import backends, workloads
+from gpgpu.harness import provenance
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.errors import GpgpuError
-from gpgpu.matrix import Matrix, Selection, expand, planned_skips, sweep_skips
-from gpgpu.results import Results
+from gpgpu.harness.matrix import Matrix, Selection, expand, planned_skips, sweep_skips
+from gpgpu.harness.results import Results
 from gpgpu.workloads import ceiling
 from gpgpu.workloads.spec import Cell
 
@@ -21,7 +22,7 @@ STARTUP_TIMEOUT_S = 300.0
 
 def discover(timeout_s: float = STARTUP_TIMEOUT_S) -> dict[str, Any]:
     """Backends and their devices, probed in a child so this process holds no GL/CUDA context."""
-    from gpgpu.worker import discover_main
+    from gpgpu.harness.worker import discover_main
 
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
@@ -74,7 +75,7 @@ class DeviceWorker:
         self.info: dict[str, Any] | None = None
 
     def start(self) -> None:
-        from gpgpu.worker import worker_main
+        from gpgpu.harness.worker import worker_main
 
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gpgpu.errors import KernelBuildError, Skip
-from gpgpu.stats import Stats
+from gpgpu.harness.stats import Stats
 from gpgpu.workloads.spec import Cell, Launch, Workload
 
 

@@ -1,4 +1,4 @@
-"""Matrix files (benchmarks/*.toml) and their expansion into cells.
+"""Matrix files (presets in benchmarks/presets/*.toml) and their expansion into cells.
 
 A matrix file has an optional [measure] table (budget_s, min_samples, max_samples,
 noise_target, warmup, timeout_s, end_to_end_budget_s) and, per workload, a list of sweeps:
@@ -25,7 +25,16 @@ from gpgpu.backends import BACKENDS
 from gpgpu.errors import BadInput, GpgpuError
 from gpgpu.workloads.spec import Cell
 
-PRESET_DIR = Path(__file__).resolve().parent.parent / "benchmarks"
+_PACKAGE = Path(__file__).resolve().parent.parent
+
+
+def _preset_dir() -> Path:
+    """benchmarks/presets/ of the work tree, or its copy inside an installed wheel (setup.py)."""
+    installed = _PACKAGE / "presets"
+    return installed if installed.is_dir() else _PACKAGE.parent / "benchmarks" / "presets"
+
+
+PRESET_DIR = _preset_dir()
 SWEEP_KEYS = ("variants", "backends", "skip")
 MEASURE_KEYS = ("budget_s", "min_samples", "max_samples", "noise_target", "warmup", "timeout_s",
                 "end_to_end_budget_s")
@@ -50,7 +59,10 @@ def preset(name: str) -> Path:
 
 
 def load(path: str | Path) -> Matrix:
+    """A matrix file, or a preset by name (`gpu-headline` for benchmarks/presets/gpu-headline.toml)."""
     path = Path(path)
+    if not path.exists() and path.suffix == "" and (PRESET_DIR / f"{path}.toml").exists():
+        path = PRESET_DIR / f"{path}.toml"
     if not path.exists():
         raise GpgpuError(f"matrix file {path} does not exist; presets: "
                          + ", ".join(sorted(str(p) for p in PRESET_DIR.glob("*.toml"))))

@@ -10,9 +10,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from gpgpu.ceilings import with_fractions
+from gpgpu.readout.ceilings import with_fractions
 from gpgpu.errors import BadInput, GpgpuError
-from gpgpu.results import CELL_COLUMNS
+from gpgpu.harness.results import CELL_COLUMNS
 
 FORMATS = ("json", "csv")
 CSV_COLUMNS = [c for c in CELL_COLUMNS if c not in ("params", "samples", "detail")] + [

@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import backends, kernelsrc, workloads
-from gpgpu.measure import MeasureConfig, measure
+from gpgpu import backends, workloads
+from gpgpu.backends import kernelsrc
+from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads.spec import Cell
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import base64
 from html import escape
 
-from gpgpu.report.document import Document, Figure, Section, Table, Text, slug
+from gpgpu.readout.report.document import Document, Figure, Section, Table, Text, slug
 
 CSS = """
 body { font: 14px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 1200px; padding: 0 1em; color: #222; }

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gpgpu import workloads
-from gpgpu.axes import format_value
+from gpgpu.workloads.axes import format_value
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
-from gpgpu.ceilings import cell_rate, device_ceilings
+from gpgpu.readout.ceilings import cell_rate, device_ceilings
 from gpgpu.errors import BadInput
 
 # Launch axes: the occupancy-style knobs a throughput curve is drawn against (DESIGN.md).

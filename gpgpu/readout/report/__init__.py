@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from gpgpu import results
+from gpgpu.harness import results
 from gpgpu.errors import GpgpuError
 
 HTML_NAME = "report.html"
@@ -37,7 +37,7 @@ def build_report(db_path: str | Path, run: str | int = "latest", out_dir: str | 
                  baseline: str | int | None = None) -> ReportPaths:
     """Write report.html (self-contained), report.md and its PNGs into out_dir; returns their paths."""
     _require_matplotlib()
-    from gpgpu.report import html, markdown, sections
+    from gpgpu.readout.report import html, markdown, sections
 
     current = load_run(db_path, str(run))
     base = load_run(db_path, str(baseline)) if baseline is not None else None
