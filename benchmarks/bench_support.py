@@ -11,7 +11,7 @@ import pytest
 
 from gpgpu import backends, workloads
 from gpgpu.errors import Skip
-from gpgpu.harness.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure, run_and_check
 from gpgpu.workloads.spec import Cell, Check, Launch, Workload
 
 SEED = 1234
@@ -47,12 +47,7 @@ class Prepared:
     reference: dict
 
     def check(self) -> Check:
-        if self.launch.reset:
-            self.launch.reset()
-        self.launch.run()
-        self.device.synchronize()
-        return self.workload.check(self.cell, self.inputs, self.reference, self.launch.outputs(),
-                                   self.launch.launch_shape)
+        return run_and_check(self.cell, self.workload, self.device, self.launch, self.inputs, self.reference)
 
     def target(self) -> None:
         self.launch.run()

@@ -8,11 +8,11 @@ import os
 import sys
 from typing import Any
 
+from gpgpu.errors import GpgpuError
 from gpgpu.harness import matrix as matrix_mod
 from gpgpu.harness import results, runner
 from gpgpu.readout import tables
 from gpgpu.workloads.axes import parse_set_option
-from gpgpu.errors import GpgpuError
 
 EXIT_USAGE = 2
 
@@ -190,7 +190,7 @@ def cmd_blur(args, argv) -> int:
     imageio.write(args.output, imageio.Picture(pixels, picture.channel_names, picture.format,
                                                picture.alpha_channel))
     worst = max(checks, key=lambda c: c.max_abs_err / c.tolerance)
-    verdict = "verified" if all(c.max_abs_err <= c.tolerance for c in checks) else "FAILED"
+    verdict = "verified" if all(c.ok for c in checks) else "FAILED"
     h, w, channels = picture.pixels.shape
     print(f"{args.output}: {w}x{h}x{channels} {picture.format}, sigma {args.sigma}, "
           f"{args.variant} on {device.info.slug}: {verdict} against NumPy float64 "

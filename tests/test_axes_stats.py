@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from gpgpu.workloads.axes import Axis, format_state, parse_set_option
 from gpgpu.errors import BadInput, GpgpuError
 from gpgpu.harness.stats import Stats
+from gpgpu.workloads.axes import Axis, format_state, parse_set_option
 
 N = Axis("n", "pow2", (1024,), minimum=2**10, maximum=2**28)
 LS = Axis("local_size", "int", (256,), minimum=1, maximum=1024)

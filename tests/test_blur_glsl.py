@@ -90,7 +90,7 @@ def test_corner_apron_when_items_do_not_divide_the_width(variant, pixel, items):
     device = glsl_device()
     cell = make_cell(device, variant, size=100, radius=8, pixel=pixel, items_per_thread=items)
     got, inputs, launch = blur(device, cell, corner_impulses(100, pixel), gaussian_weights(8))
-    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, launch.launch_shape)
+    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, launch.check_context)
     assert check.ok, check.detail
     assert launch.launch_shape["dispatch"][0] == -(-100 // (8 * items))
 
@@ -123,7 +123,7 @@ def test_rgba8_output_is_poisoned_before_the_first_launch():
     launch = blur_glsl.setup(cell, device, inputs)
     assert (launch.outputs()["image"] == 255).all()  # every byte 0xFF until a pass writes
     launch.run()
-    assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.launch_shape).ok
+    assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.check_context).ok
 
 
 # strips of 1 row (the whole window refilled per row), 7 (does not divide 100: the last strip is
@@ -145,7 +145,7 @@ def test_sliding_private_equals_separable_global(data, pixel, items, strip):
     base = make_cell(device, "separable-global", size=100, radius=8, data=data, pixel=pixel, items_per_thread=items)
     want, _, _ = blur(device, base, inputs["image"], inputs["weights64"])
     np.testing.assert_array_equal(got, want)  # the output was NaN-poisoned: every pixel is written
-    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, launch.launch_shape)
+    check = BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), {"image": got}, launch.check_context)
     assert check.ok, check.detail
     if data == "integer":
         assert check.max_abs_err == 0
@@ -163,4 +163,4 @@ def test_sliding_private_dispatch_divides_rows_by_strip():
     assert launch.launch_shape["dispatch"] == [16, 16]  # 1024 / (16 x 4) by 1024 / 64
     assert launch.launch_shape["global_size"] == [256, 16]
     launch.run()
-    assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.launch_shape).ok
+    assert BLUR.check(cell, inputs, BLUR.reference(cell.p, inputs), launch.outputs(), launch.check_context).ok

@@ -12,8 +12,8 @@ import pytest
 from conftest import kernel_device_slugs, open_all
 
 from gpgpu.commands import blur_image
-from gpgpu.workloads import imageio
 from gpgpu.errors import GpgpuError
+from gpgpu.workloads import imageio
 from gpgpu.workloads.blur import separable_reference
 
 skimage_data = pytest.importorskip("skimage.data", reason="scikit-image comes with the test extra")

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from gpgpu import backends
-from gpgpu.readout.compare import compare_runs, decide, mann_whitney_p, parse_fail_on
 from gpgpu.errors import GpgpuError
+from gpgpu.readout.compare import compare_runs, decide, mann_whitney_p, parse_fail_on
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE = ROOT / "reports" / "reference" / "cpu-2core" / "quick.sqlite"

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from gpgpu.harness import matrix
 from gpgpu.errors import GpgpuError
+from gpgpu.harness import matrix
 from gpgpu.workloads import get
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from gpgpu import backends
+from gpgpu.harness.results import Results, load, parse_run_ref
 from gpgpu.readout.report import build_report, data, plots
 from gpgpu.readout.report.sections import num
-from gpgpu.harness.results import Results, load, parse_run_ref
 from gpgpu.workloads.spec import Cell
 
 ROOT = Path(__file__).resolve().parent.parent

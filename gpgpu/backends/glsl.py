@@ -17,8 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import missing_extra
+from gpgpu.backends import kernelsrc, missing_extra
 from gpgpu.backends.base import (
     Device,
     DeviceInfo,
@@ -420,6 +419,22 @@ class GLSLDevice(Device):
                                      GL_UNSIGNED_INT, ctypes.byref(pattern))
         self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         self.check_error(f"glClearBufferSubData of {count} uint32 words")
+
+    def bind_table(self, values: np.ndarray, mode: str, ssbo_binding: int,
+                   ubo_binding: int) -> Callable[[], None]:
+        """A small float table (weights, a mask) where the shader's mode reads it: nothing for
+        "compile-time" constants, a storage buffer for "global", a uniform block for "constant".
+        Returns what binds it before a dispatch."""
+        if mode == "compile-time":
+            return lambda: None  # baked into the shader source
+        if mode == "global":
+            ssbo = self.input_buffer(values, "copy")
+            return lambda: ssbo.arg.bind_to_storage_buffer(ssbo_binding)
+        # std140 vec4 array: pad the values to a whole number of vec4s
+        padded = np.zeros(-(-len(values) // 4) * 4, np.float32)
+        padded[:len(values)] = values
+        ubo = self.ctx.buffer(padded.tobytes())
+        return lambda: ubo.bind_to_uniform_block(ubo_binding)
 
     def download(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype=dtype)

@@ -10,8 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import missing_extra
+from gpgpu.backends import kernelsrc, missing_extra
 from gpgpu.backends.base import (
     Device,
     DeviceInfo,

@@ -15,8 +15,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from gpgpu.harness import provenance
 from gpgpu.errors import GpgpuError
+from gpgpu.harness import provenance
 from gpgpu.harness.results import Results
 from gpgpu.harness.stats import Stats
 from gpgpu.workloads.spec import Cell, Traffic

@@ -10,7 +10,6 @@ import numpy as np
 
 from gpgpu import backends, workloads
 from gpgpu.errors import BadInput, GpgpuError
-from gpgpu.workloads.blur import separable_reference
 from gpgpu.workloads.spec import Cell
 
 MAX_RADIUS = 32
@@ -21,6 +20,7 @@ class ChannelResult:
     name: str
     max_abs_err: float
     tolerance: float
+    ok: bool
 
 
 def weights_for(sigma: float) -> tuple[int, np.ndarray]:
@@ -48,42 +48,41 @@ def open_device(backend: str, device_slug: str | None):
     raise BadInput("device", device_slug, [d.info.slug for d in devices])
 
 
+def channel_cell(variant: str, device, side: int, radius: int) -> Cell:
+    """The blur cell of one channel: the spec's axis defaults, at this size and radius."""
+    spec = workloads.get("blur")
+    params = {name: spec.axes[name].default[0] for name in spec.variant_axes(variant)}
+    params.update(size=side, radius=radius)
+    return Cell("blur", variant, device.info.slug, tuple(params.items()))
+
+
 def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, variant: str):
-    """One float32 channel through the workload's implementation. The image is padded to a square
-    by edge replication, which leaves a clamp-to-edge blur of the original pixels unchanged."""
+    """One float32 channel through the workload's implementation, checked by the workload's own
+    check against the float64 reference. The image is padded to a square by edge replication,
+    which leaves a clamp-to-edge blur of the original pixels unchanged."""
     h, w = channel.shape
     side = max(h, w)
     square = np.pad(channel, ((0, side - h), (0, side - w)), mode="edge")
     spec = workloads.get("blur")
-    params = {"size": side, "radius": radius, "data": "normal", "input": "random", "pixel": "r32f",
-              "host_memory": "copy", "group": "16x16", "weights": "constant", "items_per_thread": 1,
-              "strip_rows": 64}
-    names = spec.variant_axes(variant)
-    cell = Cell("blur", variant, device.info.slug, tuple((a, params[a]) for a in names))
+    cell = channel_cell(variant, device, side, radius)
     inputs = {"image": np.ascontiguousarray(square, np.float32), "weights": weights.astype(np.float32),
               "weights64": weights}
     launch = spec.setup_for(variant, device.info.backend)(cell, device, inputs)
     launch.run()
     device.synchronize()
-    return launch.outputs()["image"][:h, :w], cell, inputs, launch.launch_shape
+    outputs = launch.outputs()
+    check = spec.check(cell, inputs, spec.reference(cell.p, inputs), outputs, launch.check_context)
+    return outputs["image"][:h, :w], check
 
 
 def blur_picture(pixels: np.ndarray, sigma: float, device, variant: str):
     """Every channel blurred and checked; returns the blurred pixels and per-channel errors."""
     radius, weights = weights_for(sigma)
-    spec = workloads.get("blur")
-    spec.variant(variant)
+    workloads.get("blur").variant(variant)  # an unknown variant fails before any work
     out = np.empty_like(pixels)
     checks = []
     for c in range(pixels.shape[2]):
-        blurred, cell, inputs, shape = blur_channel(pixels[:, :, c], weights, radius, device, variant)
-        want = separable_reference(pixels[:, :, c], weights)
-        err = float(np.max(np.abs(blurred.astype(np.float64) - want)))
-        taps = shape.get("serial_chain", 2 * (2 * radius + 1))
-        scale = float(np.abs(pixels[:, :, c]).max() or 1.0)
-        # the workload's tolerance: the summation chain, or the filter's 8-bit fractions for
-        # linear-sampling on GPU samplers
-        tol = max((taps + 4) * 2.0**-24, shape.get("filter_tolerance", 0.0)) * scale
-        checks.append(ChannelResult(str(c), err, tol))
+        blurred, check = blur_channel(pixels[:, :, c], weights, radius, device, variant)
+        checks.append(ChannelResult(str(c), check.max_abs_err, check.tolerance, check.ok))
         out[:, :, c] = blurred
     return out, checks

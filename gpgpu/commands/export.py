@@ -10,9 +10,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from gpgpu.readout.ceilings import with_fractions
 from gpgpu.errors import BadInput, GpgpuError
 from gpgpu.harness.results import CELL_COLUMNS
+from gpgpu.readout.ceilings import with_fractions
 
 FORMATS = ("json", "csv")
 CSV_COLUMNS = [c for c in CELL_COLUMNS if c not in ("params", "samples", "detail")] + [

@@ -13,11 +13,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from gpgpu.harness import matrix as matrix_mod
 from gpgpu import workloads
+from gpgpu.harness import matrix as matrix_mod
 from gpgpu.harness import results, runner
-from gpgpu.workloads.axes import parse_set_option
 from gpgpu.readout.tables import render
+from gpgpu.workloads.axes import parse_set_option
 
 # One timed launch, no warm-up, no end-to-end budget beyond its minimum of three.
 MEASURE = {"warmup": 0, "min_samples": 1, "max_samples": 1, "budget_s": 0.0, "noise_target": 1.0,

@@ -10,6 +10,7 @@ from typing import Any
 
 from gpgpu.errors import KernelBuildError, Skip
 from gpgpu.harness.stats import Stats
+from gpgpu.workloads.common import unavailable_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Workload
 
 
@@ -35,6 +36,9 @@ def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dic
             config: MeasureConfig) -> dict[str, Any]:
     """Everything stored for one cell. Never raises for a cell-level problem."""
     record: dict[str, Any] = {"timer": device.info.timer}
+    unavailable = unavailable_host_memory(cell.p, device.info.host_memory)
+    if unavailable:  # checked once here, not in every setup
+        return {**record, "status": "skipped", "reason": unavailable}
     try:
         setup = workload.setup_for(cell.variant, cell.backend)
         launch = setup(cell, device, inputs)
@@ -55,15 +59,17 @@ def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dic
 
 def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config) -> dict:
     out: dict[str, Any] = {"occupancy": launch.occupancy, "launch_shape": launch.launch_shape}
+    if launch.check_context:
+        out["check_context"] = launch.check_context
     if launch.own_traffic is not None:
         out["own_traffic"] = {"bytes_read": launch.own_traffic.bytes_read,
                               "bytes_written": launch.own_traffic.bytes_written}
-    before = _run_and_check(cell, workload, device, launch, inputs, reference)
+    before = run_and_check(cell, workload, device, launch, inputs, reference)
     out["check"] = before.as_dict()
     if not before.ok:
         return {**out, "status": "failed", "reason": f"verification failed before timing: {before.detail}"}
     samples = _time_kernel(device, launch, config)
-    after = _run_and_check(cell, workload, device, launch, inputs, reference)
+    after = run_and_check(cell, workload, device, launch, inputs, reference)
     out["check_after"] = after.as_dict()
     out["samples"] = samples
     out["stats"] = Stats.from_samples(samples).as_dict()
@@ -75,12 +81,13 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
     return {**out, "status": "verified", "reason": ""}
 
 
-def _run_and_check(cell, workload, device, launch: Launch, inputs, reference):
+def run_and_check(cell, workload, device, launch: Launch, inputs, reference):
+    """Reset (if the launch accumulates), run once, synchronize, check against the reference."""
     if launch.reset:
         launch.reset()
     launch.run()
     device.synchronize()
-    return workload.check(cell, inputs, reference, launch.outputs(), launch.launch_shape)
+    return workload.check(cell, inputs, reference, launch.outputs(), launch.check_context)
 
 
 def _time_kernel(device, launch: Launch, config: MeasureConfig) -> list[float]:

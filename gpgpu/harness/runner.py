@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from gpgpu import backends, workloads
-from gpgpu.harness import provenance
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.errors import GpgpuError
+from gpgpu.harness import provenance
 from gpgpu.harness.matrix import Matrix, Selection, expand, planned_skips, sweep_skips
 from gpgpu.harness.results import Results
 from gpgpu.workloads import ceiling

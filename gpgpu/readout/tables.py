@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any, Iterable
 
 from gpgpu import workloads
-from gpgpu.workloads.axes import format_state
 from gpgpu.readout.ceilings import cell_rate, device_ceilings, with_fractions
+from gpgpu.workloads.axes import format_state
 
 
 def render(headers: list[str], rows: Iterable[list[Any]]) -> str:

@@ -8,6 +8,8 @@ from typing import Iterable
 
 from gpgpu.errors import BadInput, GpgpuError
 
+ROLES = ("problem", "data", "launch", "memory")
+
 
 @dataclass(frozen=True)
 class Axis:
@@ -17,6 +19,9 @@ class Axis:
     or "file" (a path to an existing file, or one of `choices`, e.g. "random").
     `choices` bounds a str axis; `minimum`/`maximum` bound an int axis; `default` is used when a
     matrix does not name the axis.
+    `role` says what the axis is to the readout: "problem" (what is computed: sizes, ops),
+    "data" (which inputs), "launch" (occupancy-style knobs a throughput curve is drawn against)
+    or "memory" (where data lives: host strategies, memory spaces, access patterns).
     """
 
     name: str
@@ -26,6 +31,15 @@ class Axis:
     minimum: int | None = None
     maximum: int | None = None
     help: str = ""
+    role: str = "problem"
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"axis {self.name}: role {self.role!r} is not one of {ROLES}")
+
+    def summary(self) -> dict:
+        """What a stored run keeps of the axis, so its readout does not depend on today's code."""
+        return {"kind": self.kind, "role": self.role, "default": list(self.default), "help": self.help}
 
     def parse(self, raw: object) -> int | str:
         """One value from a matrix file or `--set`; raises BadInput naming what is valid."""

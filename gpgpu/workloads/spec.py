@@ -10,8 +10,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.workloads.axes import Axis, format_state
 from gpgpu.errors import BadInput, Skip
+from gpgpu.workloads.axes import Axis, format_state
 
 
 @dataclass(frozen=True)
@@ -33,10 +33,13 @@ class Traffic:
 class Launch:
     """What an implementation's setup returns; setup itself is never timed.
 
-    run:        enqueue the kernel(s) only; returns what the device timer needs (OpenCL events).
-    outputs:    download the results as NumPy arrays (untimed).
-    reset:      untimed step before each launch for accumulating kernels (fill with the identity).
-    end_to_end: upload + run + download for the host-memory strategy in use, synchronized.
+    run:           enqueue the kernel(s) only; returns what the device timer needs (OpenCL events).
+    outputs:       download the results as NumPy arrays (untimed).
+    reset:         untimed step before each launch for accumulating kernels (fill with the identity).
+    end_to_end:    upload + run + download for the host-memory strategy in use, synchronized.
+    launch_shape:  how it was launched, stored with the cell (grid, group, dispatch, library call).
+    check_context: what the workload's check needs to know that the cell alone does not say (the
+                   longest serial chain of additions where a backend adds its own, say).
     """
 
     run: Callable[[], Any]
@@ -46,18 +49,31 @@ class Launch:
     own_traffic: Traffic | None = None
     occupancy: dict[str, Any] = field(default_factory=dict)
     launch_shape: dict[str, Any] = field(default_factory=dict)
+    check_context: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class Variant:
     """One algorithm / memory-space strategy. `axes` are the axes it sweeps beyond the
-    workload's problem axes; `accumulates` marks launches that need a reset."""
+    workload's problem axes. `traits` name what the implementations branch on (e.g. "image":
+    reads through the texture unit, "local": stages tiles in local memory, "single-pass": no
+    intermediate buffer), so no backend keeps its own list of variant names. `tolerance` is a
+    floor on the check's tolerance, relative to the data's magnitude, where the hardware path
+    itself is coarser than float32 (bilinear filtering keeps 8 fractional bits)."""
 
     name: str
     description: str
     axes: tuple[str, ...] = ()
-    accumulates: bool = False
     baseline: bool = False  # a library call (numpy, jax, cupy), not a kernel of ours
+    traits: frozenset[str] = frozenset()
+    tolerance: float = 0.0
+
+    def has(self, trait: str) -> bool:
+        return trait in self.traits
+
+    def summary(self) -> dict[str, Any]:
+        return {"description": self.description, "axes": list(self.axes), "baseline": self.baseline,
+                "traits": sorted(self.traits), "tolerance": self.tolerance}
 
 
 @dataclass(frozen=True)
@@ -100,18 +116,54 @@ class Cell:
         return f"{self.workload}/{self.variant} {self.device} {format_state(axes, self.p)}"
 
 
+@dataclass(frozen=True)
+class Readout:
+    """How the tables and the report present a workload, declared by its spec (and stored with
+    each run, so an old run reads the way it was recorded).
+
+    pivots:         axes shown as variant x axis tables (best rate per pair) in the report
+    table_pivot:    the one of them `gpgpu run` / `show` also prints (None: none)
+    contrast:       an axis whose values flip the winner between devices (reduce's `access`): the
+                    run ends with, per device, the fastest cell and the fastest of another value
+    contrast_where: the cells the contrast is drawn from (axis -> value), at the largest problem
+    headline:       the figure a cell is judged by first: "rate" (GB/s or GFLOP/s by its traffic
+                    kind) or a workload's own unit from `Workload.figures`
+    """
+
+    pivots: tuple[str, ...] = ()
+    table_pivot: str | None = None
+    contrast: str | None = None
+    contrast_where: dict[str, Any] = field(default_factory=dict)
+    headline: str = "rate"
+
+    def summary(self) -> dict[str, Any]:
+        return {"pivots": list(self.pivots), "table_pivot": self.table_pivot, "contrast": self.contrast,
+                "contrast_where": dict(self.contrast_where), "headline": self.headline}
+
+
 class Workload:
     """A workload spec. Implementations live in gpgpu/workloads/<name>/<backend>.py, each with
     IMPLEMENTATIONS = {variant: setup} and UNSUPPORTED = {variant: reason}."""
 
     def __init__(self, name: str, description: str, axes: list[Axis], problem_axes: tuple[str, ...],
-                 variants: list[Variant], input_axes: tuple[str, ...]):
+                 variants: list[Variant], input_axes: tuple[str, ...], readout: Readout | None = None):
         self.name = name
         self.description = description
         self.axes = {a.name: a for a in axes}
         self.problem_axes = problem_axes  # swept by every variant
         self.variants = {v.name: v for v in variants}
         self.input_axes = input_axes  # the axes the inputs depend on (inputs are shared by cells)
+        self.readout = readout or Readout()
+        for axis in (*problem_axes, *input_axes, *(a for v in variants for a in v.axes), *self.readout.pivots):
+            if axis not in self.axes:
+                raise ValueError(f"workload {name}: axis {axis!r} is used but not declared")
+
+    def summary(self) -> dict[str, Any]:
+        """The spec as a stored run keeps it: axes with their roles, variants, readout."""
+        return {"description": self.description, "axes": {n: a.summary() for n, a in self.axes.items()},
+                "problem_axes": list(self.problem_axes), "input_axes": list(self.input_axes),
+                "variants": {n: v.summary() for n, v in self.variants.items()},
+                "readout": self.readout.summary()}
 
     # Filled in by the workload module.
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -121,7 +173,8 @@ class Workload:
         raise NotImplementedError
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
-              launch_shape: dict | None = None) -> Check:
+              context: dict | None = None) -> Check:
+        """Outputs against the float64 reference; `context` is the Launch's check_context."""
         raise NotImplementedError
 
     def traffic(self, cell: Cell) -> Traffic:
@@ -132,6 +185,10 @@ class Workload:
         if name not in self.variants:
             raise BadInput(f"variant of {self.name}", name, list(self.variants))
         return self.variants[name]
+
+    def trait(self, cell: Cell, name: str) -> bool:
+        """Whether the cell's variant has a trait ("image", "local", ...)."""
+        return self.variant(cell.variant).has(name)
 
     def variant_axes(self, variant: str) -> tuple[str, ...]:
         return self.problem_axes + self.variant(variant).axes

@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from gpgpu.harness import results
 from gpgpu.errors import GpgpuError
+from gpgpu.harness import results
 
 HTML_NAME = "report.html"
 MARKDOWN_NAME = "report.md"

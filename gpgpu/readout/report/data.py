@@ -10,10 +10,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gpgpu import workloads
-from gpgpu.workloads.axes import format_value
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
-from gpgpu.readout.ceilings import cell_rate, device_ceilings
 from gpgpu.errors import BadInput
+from gpgpu.readout.ceilings import cell_rate, device_ceilings
+from gpgpu.workloads.axes import format_value
 
 # Launch axes: the occupancy-style knobs a throughput curve is drawn against (DESIGN.md).
 LAUNCH_AXES = ("local_size", "group", "items_per_thread", "tile", "vector_width", "block_dim")

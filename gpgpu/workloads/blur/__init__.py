@@ -18,12 +18,11 @@ import math
 
 import numpy as np
 
-from gpgpu.workloads.axes import Axis
-from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
-from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
+from gpgpu.workloads.axes import Axis
+from gpgpu.workloads.common import group_axis, host_memory_axis
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
 
-GROUPS = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32", "1x1", "8x1", "16x1", "32x1", "64x1", "128x1")
 WEIGHT_SPACES = ("constant", "global", "compile-time")
 PIXELS = ("r32f", "rgba32f", "rgba8")
 CHANNELS = {"r32f": 1, "rgba32f": 4, "rgba8": 4}
@@ -33,40 +32,43 @@ UINT8_TOLERANCE = 1.0  # 1 LSB: rounding of the last step differs per API
 AXES = [
     Axis("size", "pow2", (1024,), minimum=2**6, maximum=2**13, help="image side in pixels (square)"),
     Axis("radius", "int", (8,), minimum=1, maximum=32, help="taps per pass = 2 radius + 1; sigma = radius / 3"),
-    Axis("data", "str", ("normal",), choices=("normal", "integer"),
+    Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
          help="normal: uniform [0, 1) image, Gaussian weights; integer: exact integer image and weights"),
-    Axis("input", "file", ("random",), choices=("random",),
+    Axis("input", "file", ("random",), choices=("random",), role="data",
          help="random, or an image file (first channel, centre-cropped or edge-padded to size)"),
-    Axis("pixel", "str", ("r32f",), choices=PIXELS,
+    Axis("pixel", "str", ("r32f",), choices=PIXELS, role="memory",
          help="storage: r32f single-channel float32, rgba32f / rgba8 interleaved RGBA float32 / uint8"),
-    Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
-    Axis("group", "str", ("16x16",), choices=GROUPS, help="work-group shape, width x height"),
-    Axis("weights", "str", ("constant",), choices=WEIGHT_SPACES,
+    host_memory_axis(),
+    group_axis(),
+    Axis("weights", "str", ("constant",), choices=WEIGHT_SPACES, role="memory",
          help="where the weights live: constant memory / UBO, a global buffer, or compile-time constants"),
-    Axis("items_per_thread", "int", (1,), minimum=1, maximum=16,
+    Axis("items_per_thread", "int", (1,), minimum=1, maximum=16, role="launch",
          help="consecutive output pixels along x each work-item writes (the group covers width x items)"),
-    Axis("strip_rows", "int", (64,), minimum=1, maximum=2**13,
+    Axis("strip_rows", "int", (64,), minimum=1, maximum=2**13, role="launch",
          help="sliding-private: output rows each work-item walks down"),
 ]
 
 LAUNCH_AXES = ("group", "weights", "items_per_thread")
 
 VARIANTS = [
-    Variant("direct-2d", "(2r+1)^2 taps straight from global memory", LAUNCH_AXES),
+    Variant("direct-2d", "(2r+1)^2 taps straight from global memory", LAUNCH_AXES,
+            traits=frozenset({"single-pass"})),
     Variant("separable-global", "row pass then column pass, intermediate image in global memory",
             LAUNCH_AXES),
     Variant("separable-local", "each pass loads a tile plus its apron into local/shared memory",
-            LAUNCH_AXES),
+            LAUNCH_AXES, traits=frozenset({"local"})),
     Variant("fused-local", "one kernel: tile plus apron on all sides in local memory, row pass into "
-            "a second local array, then the column pass; no intermediate image", LAUNCH_AXES),
+            "a second local array, then the column pass; no intermediate image", LAUNCH_AXES,
+            traits=frozenset({"local", "single-pass"})),
     Variant("sliding-private", "one kernel, no intermediate image, no local memory: each work-item walks "
             "down a strip of strip_rows rows keeping the last 2r+1 row-blurred values in private memory "
-            "(registers)", LAUNCH_AXES + ("strip_rows",)),
+            "(registers)", LAUNCH_AXES + ("strip_rows",), traits=frozenset({"single-pass"})),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
-            "clamp-to-edge sampling", LAUNCH_AXES),
+            "clamp-to-edge sampling", LAUNCH_AXES, traits=frozenset({"image"})),
+    # hardware bilinear filtering keeps 8 fractional bits of the sample position
     Variant("linear-sampling", "image passes with pairs of taps merged into one bilinear fetch "
             "(half the fetches; tolerance 1e-3 of the image range: GPUs filter with 8-bit fractions)",
-            LAUNCH_AXES),
+            LAUNCH_AXES, traits=frozenset({"image", "linear"}), tolerance=1e-3),
     Variant("library", "the library call: NumPy float32 separable passes, jax (edge-padded input, "
             "'valid' convolution)", baseline=True),
 ]
@@ -129,10 +131,6 @@ def _fit(length: int, side: int) -> tuple[int, int]:
     return start, start + min(length, side)
 
 
-def parse_group(text: str) -> tuple[int, int]:
-    gx, gy = text.split("x")
-    return int(gx), int(gy)
-
 
 class Blur(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -159,7 +157,7 @@ class Blur(Workload):
         return {"image": separable_reference(inputs["image"], inputs["weights64"])}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
-              launch_shape: dict | None = None) -> Check:
+              context: dict | None = None) -> Check:
         got = np.asarray(outputs["image"], dtype=np.float64)
         want = reference["image"]
         if np.asarray(outputs["image"]).dtype != inputs["image"].dtype:
@@ -186,10 +184,9 @@ class Blur(Workload):
             ok = max_err <= UINT8_TOLERANCE
             return Check(ok, max_err, rel, UINT8_TOLERANCE, f"uint8 within 1 LSB: interior {inner_max:.3g}, "
                                                             f"border {border_max:.3g}")
-        taps = (launch_shape or {}).get("serial_chain", 2 * (2 * r + 1))
-        tol = (taps + 4) * 2.0**-24 * float(np.abs(inputs["image"]).max())
-        # hardware bilinear filtering keeps 8 fractional bits of the tap position
-        tol = max(tol, (launch_shape or {}).get("filter_tolerance", 0.0) * float(np.abs(inputs["image"]).max()))
+        taps = (context or {}).get("serial_chain", serial_chain(cell))
+        scale = float(np.abs(inputs["image"]).max())
+        tol = max((taps + 4) * 2.0**-24 * scale, self.variant(cell.variant).tolerance * scale)
         ok = max_err <= tol
         return Check(ok, max_err, rel, tol, f"interior {inner_max:.3g}, border {border_max:.3g}")
 
@@ -249,4 +246,5 @@ WORKLOAD = Blur(
     problem_axes=("size", "radius", "data", "input", "pixel", "host_memory"),
     variants=VARIANTS,
     input_axes=("size", "radius", "data", "input", "pixel"),
+    readout=Readout(pivots=("radius", "weights", "pixel", "items_per_thread"), table_pivot="radius"),
 )

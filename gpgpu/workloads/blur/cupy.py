@@ -4,13 +4,10 @@ Runs only where cupy is installed (the GPU box); written against cupyx's SciPy-c
 
 from __future__ import annotations
 
-from gpgpu.workloads.blur import serial_chain
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     cp = device.cupy
     from cupyx.scipy import ndimage
 
@@ -37,7 +34,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                 if image.dtype == cp.uint8 else blurred)
 
     return Launch(run=run, outputs=lambda: {"image": cp.asnumpy(box["image"])},
-                  launch_shape={"call": call, "serial_chain": serial_chain(cell)})
+                  launch_shape={"call": call})
 
 
 IMPLEMENTATIONS = {"library": setup}

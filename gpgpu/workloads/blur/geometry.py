@@ -2,33 +2,22 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import CHANNELS, parse_group
+from gpgpu.workloads.blur import CHANNELS
+from gpgpu.workloads.common import grid_2d
 from gpgpu.workloads.spec import Cell
 
 WEIGHTS_MODE = {"constant": 0, "global": 1, "compile-time": 2}
-
-
-def group_shape(cell: Cell, max_group: int | None, max_sizes: list[int] | None) -> tuple[int, int]:
-    gx, gy = parse_group(cell.p["group"])
-    if max_group is not None and gx * gy > max_group:
-        raise Skip(f"group={cell.p['group']} ({gx * gy} work-items) exceeds the device's "
-                   f"max work-group size ({max_group})")
-    if max_sizes and (gx > max_sizes[0] or gy > max_sizes[1]):
-        raise Skip(f"group={cell.p['group']} exceeds the per-dimension limits {max_sizes[:2]}")
-    return gx, gy
 
 
 def grid(cell: Cell, gx: int, gy: int, items: int = 1) -> tuple[int, int]:
     """Work-groups along x and y covering the image, `items` pixels along x per work-item and,
     for sliding-private, strip_rows rows per work-item along y (edge groups are partly idle)."""
     side = cell.p["size"]
-    rows = cell.p["strip_rows"] if cell.variant == "sliding-private" else 1
-    return math.ceil(math.ceil(side / items) / gx), math.ceil(math.ceil(side / rows) / gy)
+    rows = cell.p["strip_rows"] if "strip_rows" in cell.p else 1
+    return grid_2d(side, side, gx, gy, items, rows)
 
 
 def pixel_bytes(cell: Cell) -> int:

@@ -16,17 +16,16 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import CHANNELS, PIXELS, merged_taps, own_traffic, serial_chain
+from gpgpu.workloads.blur import CHANNELS, PIXELS, WORKLOAD, merged_taps, own_traffic
 from gpgpu.workloads.blur.geometry import (
     defines,
     fused_tile_bytes,
     grid,
-    group_shape,
     items_per_thread,
     local_tile_bytes,
     require_pixel,
 )
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.common import group_shape
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "blur/blur.comp"
@@ -36,9 +35,6 @@ PASSES = {"direct-2d": ("KERNEL_DIRECT",), "separable-global": ("KERNEL_ROWS", "
           "sliding-private": ("KERNEL_SLIDING_PRIVATE",),
           "image": ("KERNEL_ROWS_IMAGE", "KERNEL_COLUMNS_IMAGE"),
           "linear-sampling": ("KERNEL_ROWS_LINEAR", "KERNEL_COLUMNS_LINEAR")}
-TEXTURE_VARIANTS = ("image", "linear-sampling")
-FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
-LOCAL_VARIANTS = ("separable-local", "fused-local")
 SRC, DST, WEIGHTS_SSBO = 0, 1, 2  # storage-buffer bindings in blur.comp
 WEIGHTS_UBO, TEXTURE_UNIT, IMAGE_UNIT = 0, 0, 0
 FORMAT_FLOAT, FORMAT_RGBA8, FORMAT_TEXTURE = 0, 1, 2  # SRC_FORMAT / DST_FORMAT in blur.comp
@@ -48,18 +44,17 @@ POISON_RGBA8 = 0xFFFFFFFF  # every byte 0xFF: an unwritten pixel reads (255, 255
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     info, image = device.info, inputs["image"]
-    require_host_memory(cell, device)
     pixel = require_pixel(cell, PIXELS, "GLSL")
     items = items_per_thread(cell, tuple(PASSES), "GLSL")
-    if cell.variant in TEXTURE_VARIANTS and cell.p["host_memory"] != "copy":
+    if WORKLOAD.trait(cell, "image") and cell.p["host_memory"] != "copy":
         raise Skip(f"host_memory={cell.p['host_memory']}: the image variant uploads into a "
                    "texture (glTexSubImage2D, copy only)")
-    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
+    gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
     shared = require_shared_memory(cell, gx, gy, items, info.local_mem_bytes)
     bx, by = _dispatch(cell, info, gx, gy, items)
     weights = _weight_values(cell, inputs)
     base = {**defines(cell, weights, gx, gy), "CHANNELS": CHANNELS[pixel], "ITEMS": items}
-    if cell.variant == "linear-sampling":
+    if WORKLOAD.trait(cell, "linear"):
         base.update(MERGED=len(weights) // 2, WEIGHT_COUNT=len(weights))
     strip = _strip_rows(cell)
     if cell.variant == "sliding-private":
@@ -67,8 +62,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
                 for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]
 
-    linear = cell.variant == "linear-sampling"
-    src = (TextureInput(device, image, linear) if cell.variant in TEXTURE_VARIANTS
+    linear = WORKLOAD.trait(cell, "linear")
+    src = (TextureInput(device, image, linear) if WORKLOAD.trait(cell, "image")
            else device.input_buffer(image, cell.p["host_memory"]))
     bind_weights = _weights(device, cell, weights)
     out = _output(device, image)
@@ -93,9 +88,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
         launch_shape={"global_size": [bx * gx, by * gy], "local_size": [gx, gy],
                       "dispatch": [bx, by], "items_per_thread": items,
-                      "group_pixels": [gx * items, gy * strip], "serial_chain": serial_chain(cell),
+                      "group_pixels": [gx * items, gy * strip],
                       **({"strip_rows": strip} if cell.variant == "sliding-private" else {}),
-                      **({"filter_tolerance": FILTER_TOLERANCE} if linear else {})},
+                      },
     )
 
 
@@ -108,7 +103,7 @@ def require_shared_memory(cell: Cell, gx: int, gy: int, items: int, limit: int |
     """Shared bytes the local variants declare, or a Skip over the device limit. The tiles are
     gx * items pixels wide (geometry's require_local_memory assumes one pixel per work-item), a
     float or a vec4 per pixel."""
-    if cell.variant not in LOCAL_VARIANTS:
+    if not WORKLOAD.trait(cell, "local"):
         return 0
     tile_bytes = fused_tile_bytes if cell.variant == "fused-local" else local_tile_bytes
     need = tile_bytes(cell, gx * items, gy)
@@ -123,7 +118,7 @@ def _pass_formats(variant: str, pixel: str) -> list[dict[str, object]]:
     """SRC_FORMAT / DST_FORMAT (and OUT_SCALE) of each pass: the image's own storage at the ends,
     float between the passes (the intermediate is never rounded)."""
     stored = FORMAT_RGBA8 if pixel == "rgba8" else FORMAT_FLOAT
-    if variant in TEXTURE_VARIANTS:
+    if WORKLOAD.variants[variant].has("image"):
         # an RGBA8 texture samples normalised: the sums stay in 0..1 until the final store
         scale = {"OUT_SCALE": "255.0"} if pixel == "rgba8" else {}
         return [{"SRC_FORMAT": FORMAT_TEXTURE, "DST_FORMAT": FORMAT_TEXTURE},
@@ -159,7 +154,7 @@ def _dispatch(cell: Cell, info, gx: int, gy: int, items: int) -> tuple[int, int]
 
 def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
     """The floats WEIGHT(k) reads: the taps, or linear-sampling's interleaved (offset, weight)."""
-    if cell.variant != "linear-sampling":
+    if not WORKLOAD.trait(cell, "linear"):
         return inputs["weights"]
     if cell.p["data"] == "integer":
         raise Skip("linear-sampling rounds tap positions in the filter: the exact integer case does not apply")
@@ -168,31 +163,17 @@ def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
 
 def _weights(device, cell: Cell, weights: np.ndarray) -> Callable[[], None]:
     """Upload the weights where WEIGHTS_MODE reads them; return what binds them before a pass."""
-    return bind_table(device, weights, cell.p["weights"], WEIGHTS_SSBO, WEIGHTS_UBO)
+    return device.bind_table(weights, cell.p["weights"], WEIGHTS_SSBO, WEIGHTS_UBO)
 
 
-def bind_table(device, values: np.ndarray, mode: str, ssbo_binding: int, ubo_binding: int) -> Callable[[], None]:
-    """A small float table (weights, a mask) where the shader's mode reads it: nothing for
-    compile-time constants, a storage buffer for "global", a uniform block for "constant".
-    Returns what binds it before a dispatch."""
-    if mode == "compile-time":
-        return lambda: None  # baked into the shader source
-    if mode == "global":
-        ssbo = device.input_buffer(values, "copy")
-        return lambda: ssbo.arg.bind_to_storage_buffer(ssbo_binding)
-    # std140 vec4 array: pad the values to a whole number of vec4s
-    padded = np.zeros(-(-len(values) // 4) * 4, np.float32)
-    padded[:len(values)] = values
-    ubo = device.ctx.buffer(padded.tobytes())
-    return lambda: ubo.bind_to_uniform_block(ubo_binding)
 
 
 def _intermediate(device, cell: Cell, image: np.ndarray) -> Any:
     """The row pass's output, float32 with the image's channels: a buffer, a texture the column
     pass samples, or nothing."""
     side, channels = image.shape[0], CHANNELS[cell.p.get("pixel", "r32f")]
-    if cell.variant in TEXTURE_VARIANTS:
-        return _texture(device, side, channels, "f4", cell.variant == "linear-sampling")
+    if WORKLOAD.trait(cell, "image"):
+        return _texture(device, side, channels, "f4", WORKLOAD.trait(cell, "linear"))
     single_pass = len(PASSES[cell.variant]) == 1  # direct-2d, fused-local, sliding-private
     return None if single_pass else device.empty((side, side, channels), np.float32)
 
@@ -217,7 +198,7 @@ def _runner(device, cell: Cell, programs: list, src, middle, out, bind_weights: 
 
     def launch(program, read, write) -> None:
         bind_weights()
-        if cell.variant in TEXTURE_VARIANTS:
+        if WORKLOAD.trait(cell, "image"):
             read.use(TEXTURE_UNIT)
             if write is middle:
                 write.bind_to_image(IMAGE_UNIT, read=False, write=True)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.blur import serial_chain
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -28,7 +26,6 @@ def _function(radius: int, channels: int, uint8: bool):
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     stored = inputs["image"]
     fn = _function(cell.p["radius"], 1 if stored.ndim == 2 else stored.shape[2], stored.dtype == np.uint8)
     image, weights = device.put(inputs["image"]), device.put(inputs["weights"])
@@ -41,7 +38,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         np.asarray(fn(device.put(inputs["image"]), weights).block_until_ready())
 
     return Launch(run=run, outputs=lambda: {"image": np.asarray(box["image"])}, end_to_end=end_to_end,
-                  launch_shape={"call": "jax.jit(pad edge + convolve valid)", "serial_chain": serial_chain(cell)})
+                  launch_shape={"call": "jax.jit(pad edge + convolve valid)"})
 
 
 IMPLEMENTATIONS = {"library": setup}

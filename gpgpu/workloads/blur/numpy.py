@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.blur import serial_chain
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -36,7 +34,6 @@ def to_storage(image: np.ndarray, dtype: np.dtype) -> np.ndarray:
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     image, weights = inputs["image"], inputs["weights"]
     box: dict = {}
 
@@ -44,7 +41,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         box["image"] = separable_float32(image, weights)
 
     return Launch(run=run, outputs=lambda: {"image": box["image"]},
-                  launch_shape={"call": "numpy separable float32", "serial_chain": serial_chain(cell)})
+                  launch_shape={"call": "numpy separable float32"})
 
 
 IMPLEMENTATIONS = {"library": setup}

@@ -6,16 +6,15 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import CHANNELS, PIXELS, merged_taps, own_traffic, serial_chain
+from gpgpu.workloads.blur import CHANNELS, PIXELS, WORKLOAD, merged_taps, own_traffic
 from gpgpu.workloads.blur.geometry import (
     defines,
     grid,
-    group_shape,
     items_per_thread,
     require_local_memory,
     require_pixel,
 )
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.common import group_shape
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "blur/blur.cl"
@@ -25,21 +24,18 @@ PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur
           "sliding-private": ("blur_sliding_private",),
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
-IMAGE_VARIANTS = ("image", "linear-sampling")
 VECTOR_VARIANTS = ("direct-2d", "separable-global", "sliding-private")  # several pixels per work-item, as one vector
 VECTOR_LANES = (1, 2, 4, 8, 16)  # OpenCL C vector widths
-FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     info, side = device.info, cell.p["size"]
-    require_host_memory(cell, device)
     pixel = require_pixel(cell, PIXELS, "OpenCL C")
     items = _items(cell)
-    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
-    uses_local = cell.variant in ("separable-local", "fused-local")
+    gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
+    uses_local = WORKLOAD.trait(cell, "local")
     shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if uses_local else 0
-    if cell.variant in IMAGE_VARIANTS and not info.features.get("images"):
+    if WORKLOAD.trait(cell, "image") and not info.features.get("images"):
         raise Skip(f"{info.name} has no image support")
     taps = _taps(cell, inputs)
     built = device.build(KERNEL_FILE, _defines(cell, inputs, taps, gx, gy, items))
@@ -49,7 +45,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         if report["max_work_group_size"] < gx * gy:
             raise Skip(f"group={cell.p['group']} exceeds this kernel's limit ({report['max_work_group_size']})")
 
-    if cell.variant in IMAGE_VARIANTS:
+    if WORKLOAD.trait(cell, "image"):
         src = ImageInput(device, inputs["image"], cell.p["host_memory"])
     else:
         src = device.input_buffer(inputs["image"], cell.p["host_memory"])
@@ -81,16 +77,15 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         occupancy=occupancy.describe(info, gx * gy, reports[0].get("registers"), shared,
                                      kernel=reports[0]["kernel"]),
         launch_shape={"global_size": list(global_size), "local_size": list(local_size),
-                      "items_per_thread": items, "pixel": pixel, "serial_chain": serial_chain(cell),
+                      "items_per_thread": items, "pixel": pixel,
                       **({"strip_rows": cell.p["strip_rows"]} if cell.variant == "sliding-private" else {}),
-                      **({"filter_tolerance": FILTER_TOLERANCE, "fetches_per_pass": len(taps)}
-                         if cell.variant == "linear-sampling" else {})},
+                      **({"fetches_per_pass": len(taps)} if WORKLOAD.trait(cell, "linear") else {})},
     )
 
 
 def _taps(cell: Cell, inputs: dict) -> np.ndarray:
     """The weights the kernel reads: plain taps, or merged (offset, weight) pairs."""
-    if cell.variant != "linear-sampling":
+    if not WORKLOAD.trait(cell, "linear"):
         return inputs["weights"]
     if cell.p["data"] == "integer":
         raise Skip("linear-sampling rounds tap positions in the filter: the exact integer case does not apply")
@@ -114,7 +109,7 @@ def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int, items
                LANES=CHANNELS[pixel] * items)
     if cell.variant == "sliding-private":
         out["STRIP_ROWS"] = cell.p["strip_rows"]
-    if cell.variant == "linear-sampling":
+    if WORKLOAD.trait(cell, "linear"):
         out["MERGED"] = len(taps)
         if cell.p["weights"] == "compile-time":
             out["MERGED_LIST"] = ",".join(f"(float2)({float(o)!r}f,{float(w)!r}f)" for o, w in taps)  # no spaces: one -D option
@@ -124,12 +119,12 @@ def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int, items
 def _intermediate(device, cell: Cell, side: int):
     """The row pass's float output: a buffer, or a float image the column pass samples."""
     channels = CHANNELS[cell.p["pixel"]]
-    if cell.variant in IMAGE_VARIANTS:
+    if WORKLOAD.trait(cell, "image"):
         cl = device.cl
         order = cl.channel_order.R if channels == 1 else cl.channel_order.RGBA
         fmt = cl.ImageFormat(order, cl.channel_type.FLOAT)
         return cl.create_image(device.ctx, cl.mem_flags.READ_WRITE, fmt, shape=(side, side))
-    single_pass = cell.variant in ("direct-2d", "fused-local", "sliding-private")
+    single_pass = WORKLOAD.trait(cell, "single-pass")
     return None if single_pass else device.empty((side, side, channels), np.float32)
 
 

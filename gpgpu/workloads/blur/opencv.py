@@ -9,14 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.blur import serial_chain
 from gpgpu.workloads.blur.numpy import to_storage
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     cv2, r = device.cv2, cell.p["radius"]
     image, weights = inputs["image"], inputs["weights"]
     box: dict = {}
@@ -33,7 +30,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                                        sigmaY=r / 3.0, borderType=cv2.BORDER_REPLICATE)
             box["image"] = to_storage(blurred, image.dtype)
     return Launch(run=run, outputs=lambda: {"image": box["image"]},
-                  launch_shape={"call": call, "serial_chain": serial_chain(cell)})
+                  launch_shape={"call": call})
 
 
 IMPLEMENTATIONS = {"library": setup}

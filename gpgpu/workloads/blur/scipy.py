@@ -5,14 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.blur import serial_chain
 from gpgpu.workloads.blur.numpy import to_storage
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     from scipy import ndimage
 
     r, image, weights = cell.p["radius"], inputs["image"], inputs["weights"]
@@ -34,7 +31,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             box["image"] = to_storage(blurred, image.dtype)
 
     return Launch(run=run, outputs=lambda: {"image": box["image"]},
-                  launch_shape={"call": call, "serial_chain": serial_chain(cell)})
+                  launch_shape={"call": call})
 
 
 IMPLEMENTATIONS = {"library": setup}

@@ -25,18 +25,16 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import occupancy
+from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur import CHANNELS, merged_taps, own_traffic, parse_group, serial_chain
+from gpgpu.workloads.blur import CHANNELS, WORKLOAD, merged_taps, own_traffic
 from gpgpu.workloads.blur.geometry import (
     grid,
-    group_shape,
     items_per_thread,
     require_local_memory,
     require_pixel,
 )
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.common import group_shape, parse_group
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur_columns"),
@@ -46,16 +44,12 @@ PASSES = {"direct-2d": ("blur_direct",), "separable-global": ("blur_rows", "blur
           "image": ("blur_rows_image", "blur_columns_image"),
           "linear-sampling": ("blur_rows_linear", "blur_columns_linear")}
 PIXELS = ("r32f", "rgba32f", "rgba8")
-TILE_VARIANTS = ("separable-local", "fused-local")
-TEXTURE_VARIANTS = ("image", "linear-sampling")
-FILTER_TOLERANCE = 1e-3  # bilinear hardware keeps 8 fractional bits of the sample position
 POISON = {np.dtype(np.float32): np.nan, np.dtype(np.uint8): 255}  # unwritten pixels fail the check
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Record the variant's passes; `run` replays them (enqueue-only on CUDA)."""
     image = inputs["image"]
-    require_host_memory(cell, device)
     pixel = require_pixel(cell, PIXELS, "Warp")
     items = items_per_thread(cell, tuple(PASSES), "Warp")
     gx, gy = _group(cell, device, items)
@@ -63,14 +57,14 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     values = _weight_values(cell, inputs)
     weights = _weights_arg(cell, device, values)
     kernels = _kernels(cell, values, gx, gy, pixel, items)
-    if cell.variant in TEXTURE_VARIANTS:
+    if WORKLOAD.trait(cell, "image"):
         src: Any = TextureInput(device, image, cell.p["host_memory"], _filter(cell, device))
     else:
         src = device.input_buffer(image, cell.p["host_memory"])
     out = device.empty(image.shape, image.dtype)
     device.fill(out, POISON[image.dtype])  # poisoned: a pass that writes nothing fails the check
     io = (_pixels(device, src.arg, pixel), _pixels(device, out, pixel))
-    if cell.variant in TILE_VARIANTS:
+    if WORKLOAD.trait(cell, "local"):
         run = _local_passes(cell, device, kernels, io, weights, gx, gy, items)
     elif cell.variant == "sliding-private":
         run = _sliding_pass(cell, device, kernels[0], io, weights, gx * gy, items)
@@ -103,8 +97,8 @@ def _group(cell: Cell, device, items: int) -> tuple[int, int]:
     info = device.info
     if info.kind == "cpu":
         return parse_group(cell.p["group"])
-    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
-    if cell.variant in TILE_VARIANTS:
+    gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
+    if WORKLOAD.trait(cell, "local"):
         require_local_memory(cell, gx * items, gy, info.local_mem_bytes)
     return gx, gy
 
@@ -112,7 +106,7 @@ def _group(cell: Cell, device, items: int) -> tuple[int, int]:
 def _weight_values(cell: Cell, inputs: dict) -> np.ndarray:
     """The float32 values the kernels read: the taps, or linear-sampling's merged
     (offset, weight) pairs flattened to [o0, w0, o1, w1, ...]."""
-    if cell.variant != "linear-sampling":
+    if not WORKLOAD.trait(cell, "linear"):
         return inputs["weights"].astype(np.float32)
     if cell.p["data"] == "integer":
         raise Skip("linear-sampling rounds tap positions in the filter: the exact integer case does not apply")
@@ -126,9 +120,9 @@ def _kernels(cell: Cell, values: np.ndarray, gx: int, gy: int, pixel: str, items
     r, mode = cell.p["radius"], cell.p["weights"]
     # float(np.float32) is exact, so the baked constants equal the buffer bit for bit
     baked = tuple(float(w) for w in values) if mode == "compile-time" else None
-    if cell.variant in TILE_VARIANTS:
+    if WORKLOAD.trait(cell, "local"):
         table = blur_warp.tile_kernels(r, mode, baked, gx, gy, pixel, items)
-    elif cell.variant == "linear-sampling":
+    elif WORKLOAD.trait(cell, "linear"):
         table = blur_warp.linear_kernels(r, mode, baked, pixel)
     elif cell.variant == "sliding-private":
         table = blur_warp.sliding_kernels(r, mode, baked, pixel, items)
@@ -175,7 +169,7 @@ def _simt_passes(cell: Cell, device, kernels: list[Any], io: tuple[Any, Any], we
     if len(kernels) == 1:
         return _replay([device.launch(kernels[0], dims, [src, out, *tail], block_dim)])
     middle = _middle(device, side, pixel)
-    if cell.variant not in TEXTURE_VARIANTS:
+    if not WORKLOAD.trait(cell, "image"):
         return _replay([device.launch(kernels[0], dims, [src, middle, *tail], block_dim),
                         device.launch(kernels[1], dims, [middle, out, *tail], block_dim)])
     # A Warp kernel cannot write a texture: the row pass writes an array that is copied into
@@ -249,7 +243,7 @@ def _replay(commands: list[Any]) -> Callable[[], None]:
 def _filter(cell: Cell, device) -> Any:
     """CLOSEST for the image variant (CLK_FILTER_NEAREST), LINEAR for linear-sampling."""
     modes = device.wp.TextureFilterMode
-    return modes.LINEAR if cell.variant == "linear-sampling" else modes.CLOSEST
+    return modes.LINEAR if WORKLOAD.trait(cell, "linear") else modes.CLOSEST
 
 
 def _texture(device, data: np.ndarray, filter_mode: Any) -> Any:
@@ -284,9 +278,9 @@ def _own_traffic(cell: Cell, gx: int, gy: int, items: int) -> Traffic:
     texture."""
     base = own_traffic(cell)
     middle = 4 * CHANNELS[cell.p.get("pixel", "r32f")] * cell.p["size"] ** 2
-    if cell.variant in TEXTURE_VARIANTS:
+    if WORKLOAD.trait(cell, "image"):
         return Traffic(base.bytes_read + middle, base.bytes_written + middle, base.flops, base.kind)
-    if cell.variant in TILE_VARIANTS:
+    if WORKLOAD.trait(cell, "local"):
         bx, by = grid(cell, gx, gy, items)
         r = cell.p["radius"]
         rows = 0 if cell.variant == "fused-local" else gy + 2 * r
@@ -300,7 +294,7 @@ def _shared_bytes(cell: Cell, gx: int, gy: int, items: int) -> int:
     pixels plus the apron) in the image's storage, fused-local's float row band, and the index
     tiles."""
     width = gx * items
-    if cell.variant not in TILE_VARIANTS:
+    if not WORKLOAD.trait(cell, "local"):
         return 0
     fused_band_length = kernelsrc.warp_module("blur/blur_warp.py").fused_band_length
 
@@ -317,8 +311,8 @@ def _shared_bytes(cell: Cell, gx: int, gy: int, items: int) -> int:
 def _launch_shape(cell: Cell, gx: int, gy: int, block_dim: int, items: int, values: int) -> dict[str, Any]:
     side = cell.p["size"]
     shape: dict[str, Any] = {"group": [gx, gy], "block_dim": block_dim, "items_per_thread": items,
-                             "serial_chain": serial_chain(cell)}
-    if cell.variant in TILE_VARIANTS:
+}
+    if WORKLOAD.trait(cell, "local"):
         bx, by = grid(cell, gx, gy, items)
         shape.update(tiles=[by, bx], group_pixels=[gx * items, gy], apron="gathered through clamped index tables (tile_load_indexed)")
         if cell.variant == "fused-local":
@@ -336,10 +330,10 @@ def _launch_shape(cell: Cell, gx: int, gy: int, block_dim: int, items: int, valu
     else:
         shape.update(dim=[side, math.ceil(side / items)], group_pixels=[gx * items, gy],
                      block="gx*gy consecutive threads of a row (Warp flattens 2-D launches)")
-    if cell.variant in TEXTURE_VARIANTS:
+    if WORKLOAD.trait(cell, "image"):
         shape["intermediate"] = "row pass writes an array, copied into a Texture2D for the column pass"
-    if cell.variant == "linear-sampling":
-        shape.update(filter_tolerance=FILTER_TOLERANCE, fetches_per_pass=values // 2)
+    if WORKLOAD.trait(cell, "linear"):
+        shape.update(fetches_per_pass=values // 2)
     return shape
 
 

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from gpgpu.workloads.axes import Axis
 from gpgpu.backends.base import DeviceInfo
+from gpgpu.workloads.axes import Axis
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 
 MIB = 2**20
@@ -33,10 +33,10 @@ FMA_THREADS = {"gpu": 2**18, "cpu": 2**10}
 
 AXES = [
     Axis("n", "pow2", (2**26,), minimum=2**10, maximum=2**30, help="float32 elements streamed"),
-    Axis("local_size", "int", (256,), minimum=1, maximum=1024),
-    Axis("items_per_thread", "int", (4,), minimum=1, maximum=65536),
-    Axis("access", "str", ("strided",), choices=("strided", "contiguous")),
-    Axis("vector_width", "int", (4,), minimum=4, maximum=16, help="floats per load"),
+    Axis("local_size", "int", (256,), minimum=1, maximum=1024, role="launch"),
+    Axis("items_per_thread", "int", (4,), minimum=1, maximum=65536, role="launch"),
+    Axis("access", "str", ("strided",), choices=("strided", "contiguous"), role="memory"),
+    Axis("vector_width", "int", (4,), minimum=4, maximum=16, role="launch", help="floats per load"),
 ]
 
 VARIANTS = [
@@ -57,7 +57,7 @@ class Ceiling(Workload):
         return {"total": float(inputs["x"].sum(dtype=np.float64))}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
-              launch_shape: dict | None = None) -> Check:
+              context: dict | None = None) -> Check:
         out = np.asarray(outputs["result"])
         if cell.variant == "read":
             if not np.all(np.isfinite(out)):

@@ -7,7 +7,7 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups
-from gpgpu.workloads.reduce.geometry import require_local_size
+from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "ceiling/ceiling.comp"

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import occupancy
+from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.workloads.ceiling import (
     FMA_C,
     FMA_CHAINS,
@@ -21,7 +20,7 @@ from gpgpu.workloads.ceiling import (
     require_vector_width,
     stream_groups,
 )
-from gpgpu.workloads.reduce.geometry import require_local_size
+from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
 

@@ -34,8 +34,8 @@ import math
 import numpy as np
 
 from gpgpu.workloads.axes import Axis
-from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
-from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
+from gpgpu.workloads.common import group_axis, host_memory_axis
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
 
 GROUPS = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32")
 MASKS = ("box3", "box5", "sobel-x", "sobel-y", "random5")
@@ -47,11 +47,11 @@ AXES = [
     Axis("size", "pow2", (1024,), minimum=2**6, maximum=2**13, help="image side in pixels (square)"),
     Axis("mask", "str", ("sobel-x",), choices=MASKS,
          help="box3 / box5 (1/k^2), sobel-x / sobel-y (3 x 3), random5 (seeded uniform(-1, 1) 5 x 5)"),
-    Axis("data", "str", ("normal",), choices=("normal", "integer"),
+    Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
          help="normal: standard-normal image; integer: image 0..15 and an integer mask (exact)"),
-    Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
-    Axis("group", "str", ("16x16",), choices=GROUPS, help="work-group shape, width x height"),
-    Axis("mask_memory", "str", ("constant",), choices=MASK_MEMORY,
+    host_memory_axis(),
+    group_axis(shapes=GROUPS),
+    Axis("mask_memory", "str", ("constant",), choices=MASK_MEMORY, role="memory",
          help="where the mask lives: constant memory / UBO / by-value, a global buffer, or compile-time constants"),
 ]
 
@@ -60,9 +60,9 @@ LAUNCH_AXES = ("group", "mask_memory")
 VARIANTS = [
     Variant("direct", "k x k taps straight from global memory, indices clamped", LAUNCH_AXES),
     Variant("local-tile", "the group's tile plus an r-wide apron on all sides staged in local/shared "
-            "memory, then k x k taps from there", LAUNCH_AXES),
+            "memory, then k x k taps from there", LAUNCH_AXES, traits=frozenset({"local"})),
     Variant("image", "k x k taps through the texture unit (image2d_t / sampler2D / Texture2D), "
-            "clamp-to-edge addressing, nearest filtering", LAUNCH_AXES),
+            "clamp-to-edge addressing, nearest filtering", LAUNCH_AXES, traits=frozenset({"image"})),
     Variant("library", "the library call: NumPy float32 shifted sums over an edge-padded image, "
             "scipy.ndimage.correlate, cv2.filter2D, jax correlate", baseline=True),
 ]
@@ -113,10 +113,6 @@ def tolerance(image: np.ndarray, mask: np.ndarray) -> float:
     return (n + 4) * 2.0**-24 * float(np.abs(image).max()) * float(np.abs(mask.astype(np.float64)).sum())
 
 
-def parse_group(text: str) -> tuple[int, int]:
-    gx, gy = text.split("x")
-    return int(gx), int(gy)
-
 
 class Conv2d(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -132,7 +128,7 @@ class Conv2d(Workload):
         return {"image": correlate_reference(inputs["image"], inputs["mask64"])}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
-              launch_shape: dict | None = None) -> Check:
+              context: dict | None = None) -> Check:
         stored = np.asarray(outputs["image"])
         want = reference["image"]
         if stored.dtype != np.float32:
@@ -187,4 +183,5 @@ WORKLOAD = Conv2d(
     problem_axes=("size", "mask", "data", "host_memory"),
     variants=VARIANTS,
     input_axes=("size", "mask", "data"),
+    readout=Readout(pivots=("mask", "mask_memory"), table_pivot="mask"),
 )

@@ -3,12 +3,10 @@ Runs only where cupy is installed (the GPU box); written against cupyx's SciPy-c
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     cp = device.cupy
     from cupyx.scipy import ndimage
 

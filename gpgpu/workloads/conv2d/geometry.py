@@ -5,13 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.errors import Skip
-
-# the group axis and the grid are blur's: one work-item per output pixel, the same "WxH" shapes
-from gpgpu.workloads.blur.geometry import grid, group_shape  # noqa: F401
+from gpgpu.workloads.common import grid_2d
 from gpgpu.workloads.conv2d import mask_side
 from gpgpu.workloads.spec import Cell
 
 MASK_MODE = {"constant": 0, "global": 1, "compile-time": 2}
+
+
+def grid(cell: Cell, gx: int, gy: int) -> tuple[int, int]:
+    """Work-groups covering the image, one work-item per output pixel."""
+    return grid_2d(cell.p["size"], cell.p["size"], gx, gy)
 
 
 def tile_bytes(cell: Cell, gx: int, gy: int) -> int:

@@ -10,10 +10,9 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.blur.glsl import bind_table
+from gpgpu.workloads.common import group_shape
 from gpgpu.workloads.conv2d import own_traffic
-from gpgpu.workloads.conv2d.geometry import defines, grid, group_shape, require_local_memory
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.conv2d.geometry import defines, grid, require_local_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "conv2d/conv2d.comp"
@@ -25,11 +24,10 @@ MASK_UBO, TEXTURE_UNIT = 0, 0
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     info, side = device.info, cell.p["size"]
-    require_host_memory(cell, device)
     if cell.variant == "image" and cell.p["host_memory"] != "copy":
         raise Skip(f"host_memory={cell.p['host_memory']}: the image variant uploads into a "
                    "texture (glTexSubImage2D, copy only)")
-    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
+    gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
     shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if cell.variant == "local-tile" else 0
     groups = _dispatch(cell, info, gx, gy)
     program = device.build(KERNEL_FILE, {**defines(cell, inputs["mask"], gx, gy), ENTRIES[cell.variant]: 1},
@@ -71,7 +69,7 @@ def _dispatch(cell: Cell, info, gx: int, gy: int) -> tuple[int, int]:
 
 def _mask(device, cell: Cell, mask: np.ndarray) -> Callable[[], None]:
     """Upload the mask where MASK_MODE reads it; return what binds it before a dispatch."""
-    return bind_table(device, mask, cell.p["mask_memory"], MASK_SSBO, MASK_UBO)
+    return device.bind_table(mask, cell.p["mask_memory"], MASK_SSBO, MASK_UBO)
 
 
 def _runner(cell: Cell, program, src, out, bind_mask: Callable[[], None],

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -23,7 +22,6 @@ def _function(radius: int):
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     fn = _function(inputs["mask"].shape[0] // 2)
     image, mask = device.put(inputs["image"]), device.put(inputs["mask"])
     box: dict = {}

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -25,7 +24,6 @@ def correlate_float32(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     image, mask = inputs["image"], inputs["mask"].astype(np.float32)
     box: dict = {}
 

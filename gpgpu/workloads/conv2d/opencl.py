@@ -6,9 +6,9 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
+from gpgpu.workloads.common import group_shape
 from gpgpu.workloads.conv2d import own_traffic
-from gpgpu.workloads.conv2d.geometry import defines, grid, group_shape, require_local_memory
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.conv2d.geometry import defines, grid, require_local_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "conv2d/conv2d.cl"
@@ -18,8 +18,7 @@ KERNELS = {"direct": "conv2d_direct", "local-tile": "conv2d_local", "image": "co
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     info, side = device.info, cell.p["size"]
-    require_host_memory(cell, device)
-    gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
+    gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
     shared = require_local_memory(cell, gx, gy, info.local_mem_bytes) if cell.variant == "local-tile" else 0
     if cell.variant == "image" and not info.features.get("images"):
         raise Skip(f"{info.name} has no image support")

@@ -4,12 +4,10 @@ switches to a DFT, so this is its direct path."""
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     cv2 = device.cv2
     image, mask = inputs["image"], inputs["mask"]
     box: dict = {}

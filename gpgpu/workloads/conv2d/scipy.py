@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.reduce.host import require_host_memory
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     from scipy import ndimage
 
     image, mask = inputs["image"], inputs["mask"]

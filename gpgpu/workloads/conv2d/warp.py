@@ -16,12 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import occupancy
+from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.conv2d import mask_side, own_traffic, parse_group
-from gpgpu.workloads.conv2d.geometry import grid, group_shape, require_local_memory, tile_bytes
-from gpgpu.workloads.reduce.host import require_host_memory
+from gpgpu.workloads.common import group_shape, parse_group
+from gpgpu.workloads.conv2d import mask_side, own_traffic
+from gpgpu.workloads.conv2d.geometry import grid, require_local_memory, tile_bytes
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNELS = {"direct": "conv2d_direct", "local-tile": "conv2d_local", "image": "conv2d_image"}
@@ -30,7 +29,6 @@ KERNELS = {"direct": "conv2d_direct", "local-tile": "conv2d_local", "image": "co
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Record the variant's launch; `run` replays it (enqueue-only on CUDA)."""
     side = cell.p["size"]
-    require_host_memory(cell, device)
     gx, gy = _group(cell, device)
     block_dim = device.effective_block_dim(gx * gy)
     mask = _mask_arg(cell, device, inputs["mask"])
@@ -72,7 +70,7 @@ def _group(cell: Cell, device) -> tuple[int, int]:
     if info.kind == "cpu":
         gx, gy = parse_group(cell.p["group"])
     else:
-        gx, gy = group_shape(cell, info.max_work_group_size, info.max_work_item_sizes)
+        gx, gy = group_shape(cell.p["group"], info.max_work_group_size, info.max_work_item_sizes)
         if cell.variant == "local-tile":
             require_local_memory(cell, gx, gy, info.local_mem_bytes)
     r, side = mask_side(cell) // 2, cell.p["size"]

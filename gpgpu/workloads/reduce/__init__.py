@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from gpgpu.workloads.axes import Axis
-from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
-from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
+from gpgpu.workloads.axes import Axis
+from gpgpu.workloads.common import host_memory_axis
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
 
 OPS = ("sum", "min", "max", "dot")
 IDENTITY = {"sum": 0.0, "dot": 0.0, "min": math.inf, "max": -math.inf}
@@ -22,26 +22,26 @@ IDENTITY = {"sum": 0.0, "dot": 0.0, "min": math.inf, "max": -math.inf}
 AXES = [
     Axis("n", "pow2", (2**20,), minimum=2**10, maximum=2**28, help="vector length"),
     Axis("op", "str", ("sum",), choices=OPS),
-    Axis("data", "str", ("normal",), choices=("normal", "integer"),
+    Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
          help="normal: mean-zero float32; integer: integer-valued, exact in any order"),
-    Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES),
-    Axis("local_size", "int", (256,), minimum=1, maximum=1024, help="work-group size"),
-    Axis("items_per_thread", "int", (16,), minimum=1, maximum=65536),
-    Axis("access", "str", ("strided",), choices=("strided", "contiguous"),
+    host_memory_axis(),
+    Axis("local_size", "int", (256,), minimum=1, maximum=1024, role="launch", help="work-group size"),
+    Axis("items_per_thread", "int", (16,), minimum=1, maximum=65536, role="launch"),
+    Axis("access", "str", ("strided",), choices=("strided", "contiguous"), role="memory",
          help="strided: grid-stride (coalesced on GPUs); contiguous: one chunk per work-item"),
-    Axis("vector_width", "int", (4,), minimum=4, maximum=16,
+    Axis("vector_width", "int", (4,), minimum=4, maximum=16, role="launch",
          help="floats per load in `private` (4, 8 or 16: float4/8/16 where the API has them)"),
-    Axis("finish", "str", ("two-pass",), choices=("two-pass", "atomic"),
+    Axis("finish", "str", ("two-pass",), choices=("two-pass", "atomic"), role="memory",
          help="combine work-group results by a second pass or one atomic per work-group"),
 ]
 
 VARIANTS = [
     Variant("atomic", "every element combined into one global value by an atomic (scatter)",
-            ("local_size",), accumulates=True),
+            ("local_size",)),
     Variant("tree-local", "work-group tree in local/shared memory, first add during load; two passes",
             ("local_size",)),
     Variant("coarsened", "each work-item folds items_per_thread elements, then a work-group tree",
-            ("local_size", "items_per_thread", "access", "finish"), accumulates=True),
+            ("local_size", "items_per_thread", "access", "finish")),
     Variant("subgroup", "coarsened loop, then subgroup / warp-shuffle reductions; two passes",
             ("local_size", "items_per_thread")),
     Variant("vec4", "coarsened loop over float4 loads, then a work-group tree; two passes",
@@ -86,7 +86,7 @@ class Reduce(Workload):
         return {"result": value, "magnitude": magnitude}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
-              launch_shape: dict | None = None) -> Check:
+              context: dict | None = None) -> Check:
         p = cell.p
         got = np.asarray(outputs["result"], dtype=np.float32).reshape(-1)
         if got.size != 1:
@@ -100,7 +100,7 @@ class Reduce(Workload):
             want32 = float(np.float32(want))
             ok = math.isfinite(value) and value == want32
             return Check(ok, err, rel, 0.0, "bit-exact" if ok else f"got {value!r}, want {want32!r}")
-        chain = (launch_shape or {}).get("serial_chain", p["n"])
+        chain = (context or {}).get("serial_chain", p["n"])
         tol = (math.ceil(math.log2(p["n"])) + chain + 2) * 2.0**-24 * reference["magnitude"]
         tol += abs(want) * 2.0**-24  # the float32 rounding of the result itself
         ok = math.isfinite(value) and err <= tol
@@ -124,4 +124,5 @@ WORKLOAD = Reduce(
     problem_axes=("n", "op", "data", "host_memory"),
     variants=VARIANTS,
     input_axes=("n", "op", "data"),
+    readout=Readout(pivots=("access", "finish", "vector_width"), contrast="access", contrast_where={"op": "sum"}),
 )

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.host import as_result, require_host_memory
+from gpgpu.workloads.reduce.host import as_result
 from gpgpu.workloads.spec import Cell, Launch
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     cp, op = device.cupy, cell.p["op"]
     with cp.cuda.Device(device.index):
         x = cp.asarray(inputs["x"])
@@ -27,7 +26,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             as_result(cp.asnumpy(value))
 
     return Launch(run=run, outputs=lambda: as_result(cp.asnumpy(out)), end_to_end=end_to_end,
-                  launch_shape={"call": f"cupy.{op}", "serial_chain": cell.p["n"]})
+                  launch_shape={"call": f"cupy.{op}"}, check_context={"serial_chain": cell.p["n"]})
 
 
 IMPLEMENTATIONS = {"library": setup}

@@ -28,9 +28,9 @@ class Plan:
         return self.groups * self.local_size
 
     def launch_shape(self) -> dict:
-        """What the check (serial_chain) and the results need to know about the launch."""
+        """What the results keep about the launch."""
         return {"global_size": self.global_size, "local_size": self.local_size, "groups": self.groups,
-                "partials": self.partials, "serial_chain": self.serial_chain}
+                "partials": self.partials}
 
 
 def plan(cell: Cell) -> Plan:
@@ -80,11 +80,6 @@ def require_vector_width(cell: Cell, supported: tuple[int, ...], reason: str) ->
     if cell.variant == "private" and width not in supported:
         raise Skip(f"vector_width={width}: {reason}")
 
-
-def require_local_size(ls: int, limit: int | None, what: str) -> None:
-    """A launch size the kernel cannot take is a skip with the reason, not a failure."""
-    if limit is not None and ls > limit:
-        raise Skip(f"local_size={ls} exceeds {what} ({limit})")
 
 
 def defines(cell: Cell, pl: Plan, use_subgroups: int = 0) -> dict[str, int]:

@@ -7,14 +7,14 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
+from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
     plan,
-    require_local_size,
     require_vector_width,
 )
-from gpgpu.workloads.reduce.host import kernel_launch, require_host_memory
+from gpgpu.workloads.reduce.host import kernel_launch
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.comp"
@@ -29,7 +29,6 @@ CAS_LOOP = "atomicCompSwap loop on the float's bits"
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
     p, info = cell.p, device.info
-    require_host_memory(cell, device)
     use_subgroups = cell.variant == "subgroup"
     if use_subgroups and not info.features.get("subgroups"):
         raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")

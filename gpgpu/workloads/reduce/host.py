@@ -1,5 +1,5 @@
-"""Host-side pieces every reduce implementation shares: the host-memory rule, the end-to-end
-step, and the result shape of the library baselines."""
+"""Host-side pieces every reduce implementation shares: the end-to-end step, the Launch of a
+kernel, and the result shape of the library baselines."""
 
 from __future__ import annotations
 
@@ -7,18 +7,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.errors import Skip
 from gpgpu.workloads.reduce import IDENTITY
 from gpgpu.workloads.reduce.geometry import Plan
 from gpgpu.workloads.spec import Cell, Launch
-
-
-def require_host_memory(cell: Cell, device) -> None:
-    """A strategy the device lacks is a skip carrying the device's reason."""
-    strategy = cell.p["host_memory"]
-    reason = device.info.host_memory.get(strategy)
-    if reason:
-        raise Skip(f"host_memory={strategy}: {reason}")
 
 
 def end_to_end(device, x, y, out, reset: Callable[[], None] | None,
@@ -38,10 +29,11 @@ def end_to_end(device, x, y, out, reset: Callable[[], None] | None,
 
 
 def kernel_launch(device, cell: Cell, pl: Plan, x, y, out, run: Callable[[], Any],
-                  occupancy: dict, **shape: Any) -> Launch:
+                  occupancy: dict, serial_chain: int | None = None, **shape: Any) -> Launch:
     """The Launch every kernel implementation of reduce returns: one float result in `out`.
     A plan without a second pass accumulates into `out`, so it gets an untimed identity reset;
-    `shape` adds to (or overrides) the plan's launch shape."""
+    `shape` adds to the plan's launch shape; `serial_chain` overrides the plan's chain (the sum
+    check's bound) where the backend adds combines of its own."""
     identity = IDENTITY[cell.p["op"]]
     reset = (lambda: device.fill(out, identity, 1)) if pl.partials == 0 else None
     return Launch(
@@ -52,6 +44,7 @@ def kernel_launch(device, cell: Cell, pl: Plan, x, y, out, run: Callable[[], Any
         own_traffic=pl.own_traffic,
         occupancy=occupancy,
         launch_shape={**pl.launch_shape(), **shape},
+        check_context={"serial_chain": pl.serial_chain if serial_chain is None else serial_chain},
     )
 
 

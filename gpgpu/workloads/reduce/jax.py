@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gpgpu.workloads.reduce.host import as_result, require_host_memory
+from gpgpu.workloads.reduce.host import as_result
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -15,7 +15,6 @@ def _function(op: str):
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     op = cell.p["op"]
     fn = _function(op)
     args = [device.put(inputs["x"])] + ([device.put(inputs["y"])] if op == "dot" else [])
@@ -29,7 +28,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         as_result(fn(*fresh).block_until_ready())
 
     return Launch(run=run, outputs=lambda: as_result(box["value"]), end_to_end=end_to_end,
-                  launch_shape={"call": f"jax.jit(jnp.{op})", "serial_chain": cell.p["n"]})
+                  launch_shape={"call": f"jax.jit(jnp.{op})"}, check_context={"serial_chain": cell.p["n"]})
 
 
 IMPLEMENTATIONS = {"library": setup}

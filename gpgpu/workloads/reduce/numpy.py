@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpgpu.workloads.reduce.host import as_result, require_host_memory
+from gpgpu.workloads.reduce.host import as_result
 from gpgpu.workloads.spec import Cell, Launch
 
 CALLS = {"sum": np.sum, "min": np.min, "max": np.max}
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
-    require_host_memory(cell, device)
     op, x = cell.p["op"], inputs["x"]
     y = inputs.get("y")
     box: dict = {}
@@ -23,7 +22,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     # order is the library's own, so its chain is bounded by n.
     chain = 128 if op == "sum" else cell.p["n"]
     return Launch(run=run, outputs=lambda: as_result(box["value"]),
-                  launch_shape={"call": f"np.{op}", "serial_chain": chain})
+                  launch_shape={"call": f"np.{op}"}, check_context={"serial_chain": chain})
 
 
 IMPLEMENTATIONS = {"library": setup}

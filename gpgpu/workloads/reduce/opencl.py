@@ -6,15 +6,15 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
+from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
     plan,
-    require_local_size,
     require_vector_width,
     vector_width,
 )
-from gpgpu.workloads.reduce.host import kernel_launch, require_host_memory
+from gpgpu.workloads.reduce.host import kernel_launch
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
@@ -24,7 +24,6 @@ PASS1 = {"atomic": "reduce_atomic", "tree-local": "reduce_tree", "coarsened": "r
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     p, info = cell.p, device.info
-    require_host_memory(cell, device)
     require_vector_width(cell, (4, 8, 16), "the kernel loads float4, float8 or float16")
     pl = plan(cell)
     use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0

@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc
-from gpgpu.backends import occupancy
+from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.reduce.geometry import Plan, plan, require_local_size, require_vector_width
-from gpgpu.workloads.reduce.host import end_to_end, kernel_launch, require_host_memory
+from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.reduce.geometry import Plan, plan, require_vector_width
+from gpgpu.workloads.reduce.host import end_to_end, kernel_launch
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 WARP_SIZE = 32
@@ -62,7 +62,6 @@ def setup_library(cell: Cell, device, inputs: dict) -> Launch:
     p = cell.p
     if p["op"] in ("min", "max"):
         raise Skip("Warp's utils have no min/max reduction")
-    require_host_memory(cell, device)
     import warp as wp
 
     x, y = _inputs(device, inputs, p["host_memory"])
@@ -79,13 +78,12 @@ def setup_library(cell: Cell, device, inputs: dict) -> Launch:
         end_to_end=end_to_end(device, x, y, out, None, run),
         own_traffic=Traffic(4 * p["n"] * vectors, 4),
         # The library's order is its own (serial on the CPU): bound it by a full-length chain.
-        launch_shape={"serial_chain": p["n"]},
+        check_context={"serial_chain": p["n"]},
     )
 
 
 def _check_device(cell: Cell, device) -> None:
     p, info = cell.p, device.info
-    require_host_memory(cell, device)
     if info.kind != "cpu":
         require_local_size(p.get("local_size", 1), info.max_work_group_size, "Warp's CUDA block limit")
 
