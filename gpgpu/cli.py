@@ -32,6 +32,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gpgpu: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `gpgpu show | head`: the reader left; nothing is wrong
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -258,40 +261,47 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
     print()
     print(tables.cells_table(run, include_ceilings))
     print()
-    for pivot in (tables.pivot_tables(run, "blur", "variant", "radius"), tables.conv2d_pivot_tables(run)):
-        if pivot:
-            print(pivot)
-            print()
-    flip = tables.access_flip_table(run)
-    if flip.count("\n") > 1:  # more than the header: there are reduce sums with an access axis
-        print(flip)
+    for block in (*tables.declared_pivot_tables(run), *tables.contrast_tables(run)):
+        print(block)
         print()
     print(tables.summary_line(run))
     return 0
 
 
 class ProgressBar:
-    """One line redrawn in place on a terminal; one line per cell elsewhere (CI logs)."""
+    """On a terminal, a live rich progress bar: cells done of the total, elapsed and remaining
+    time, and the cell being measured. Elsewhere (CI logs, pipes) one line per cell."""
 
     def __init__(self, stream, enabled: bool = True):
         self.stream, self.enabled = stream, enabled
         self.tty = enabled and stream.isatty()
+        self._progress = self._task = None
+
+    def _start(self, total: int) -> None:
+        from rich.console import Console
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                   TimeRemainingColumn)
+
+        self._progress = Progress(BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
+                                  TimeRemainingColumn(), TextColumn("{task.description}"),
+                                  console=Console(file=self.stream), transient=False)
+        self._progress.start()
+        self._task = self._progress.add_task("", total=total)
 
     def update(self, progress: runner.Progress) -> None:
         if not self.enabled:
             return
-        width = 30
-        filled = int(width * progress.done / max(progress.total, 1))
         status = progress.record.get("status", "?")
-        bar = f"[{'#' * filled}{'.' * (width - filled)}]"
-        text = f"{bar} {progress.done}/{progress.total} {status:9s} {progress.cell.key()}"
-        if self.tty:
-            self.stream.write("\r" + text[:150].ljust(150))
-        else:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+        if not self.tty:
+            self.stream.write(f"[{progress.done}/{progress.total}] {status:9s} {progress.cell.key()}\n")
+            self.stream.flush()
+            return
+        if self._progress is None:
+            self._start(progress.total)
+        self._progress.update(self._task, completed=progress.done, total=progress.total,
+                              description=f"{status}: {progress.cell.key()}")
 
     def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None

@@ -1,4 +1,4 @@
-from gpgpu.readout.tables import access_flip_table, cells_table
+from gpgpu.readout.tables import cells_table, contrast_table
 
 
 def cell(device, variant, access, gbps, n=2**20):
@@ -14,7 +14,7 @@ def test_flip_table_names_each_device_winner_and_the_other_access_pattern():
         cell("opencl:nvidia:h100", "private", "contiguous", 600.0),
         cell("opencl:nvidia:h100", "vec4", "strided", 9999.0, n=2**10),  # only the largest n counts
     ]}
-    text = access_flip_table(run)
+    text = contrast_table(run, "reduce", "access", {"op": "sum"})
     cpu = next(line for line in text.splitlines() if line.startswith("opencl:pocl:cpu"))
     gpu = next(line for line in text.splitlines() if line.startswith("opencl:nvidia:h100"))
     assert "private contiguous" in cpu and "vec4 strided" in cpu and "25% of winner" in cpu

@@ -105,6 +105,15 @@ class Selection:
     devices: list[str] = field(default_factory=list)
     overrides: dict[str, list[str]] = field(default_factory=dict)
 
+    def as_dict(self) -> dict[str, Any]:
+        return {"workloads": self.workloads, "variants": self.variants, "backends": self.backends,
+                "devices": self.devices, "overrides": self.overrides}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Selection":
+        return cls(**{k: list(v) if isinstance(v, list) else dict(v) for k, v in data.items()
+                      if k in cls.__dataclass_fields__})
+
     def validate(self, matrix: Matrix, device_slugs: list[str]) -> None:
         for name in self.workloads:
             workloads.get(name)  # raises naming the valid ones
@@ -118,7 +127,7 @@ class Selection:
             if b not in BACKENDS:
                 raise BadInput("backend", b, list(BACKENDS))
         for d in self.devices:
-            if not any(_device_matches(d, slug) for slug in device_slugs):
+            if not any(matches(d, slug) for slug in device_slugs):
                 raise BadInput("device", d, device_slugs)
         all_axes = sorted({a for s in specs for a in s.axes})
         for axis_name, values in self.overrides.items():
@@ -129,13 +138,24 @@ class Selection:
                 spec.axes[axis_name].parse_many(values)
 
 
-def _device_matches(pattern: str, slug: str) -> bool:
+def matches(pattern: str, slug: str) -> bool:
+    """A --device filter: the slug itself, or a prefix of it up to a colon (opencl:nvidia)."""
     return slug == pattern or slug.startswith(pattern + ":")
 
 
-def expand(matrix: Matrix, device_slugs: list[str], selection: Selection) -> list[Cell]:
-    """Cells of the matrix for the given devices, in matrix order, without duplicates."""
+@dataclass
+class Expansion:
+    """One walk of the matrix: its cells in matrix order (no duplicates) and the cells of sweeps
+    that carry `skip = "reason"` (key -> reason), except those another sweep asks for."""
+
+    cells: list[Cell]
+    sweep_skips: dict[str, str]
+
+
+def expand_all(matrix: Matrix, device_slugs: list[str], selection: Selection) -> Expansion:
     cells: dict[str, Cell] = {}
+    skips: dict[str, str] = {}
+    wanted: set[str] = set()
     for name, sweeps in matrix.sweeps.items():
         if selection.workloads and name not in selection.workloads:
             continue
@@ -143,7 +163,16 @@ def expand(matrix: Matrix, device_slugs: list[str], selection: Selection) -> lis
         for sweep in sweeps:
             for cell in _expand_sweep(spec, sweep, device_slugs, selection):
                 cells.setdefault(cell.key(), cell)
-    return list(cells.values())
+                if "skip" in sweep:
+                    skips.setdefault(cell.key(), str(sweep["skip"]))
+                else:
+                    wanted.add(cell.key())
+    return Expansion(list(cells.values()), {k: why for k, why in skips.items() if k not in wanted})
+
+
+def expand(matrix: Matrix, device_slugs: list[str], selection: Selection) -> list[Cell]:
+    """Cells of the matrix for the given devices, in matrix order, without duplicates."""
+    return expand_all(matrix, device_slugs, selection).cells
 
 
 def _expand_sweep(spec, sweep: dict, device_slugs: list[str], selection: Selection) -> list[Cell]:
@@ -161,7 +190,7 @@ def _expand_sweep(spec, sweep: dict, device_slugs: list[str], selection: Selecti
             backend = slug.split(":", 1)[0]
             if backend not in backends or (selection.backends and backend not in selection.backends):
                 continue
-            if selection.devices and not any(_device_matches(d, slug) for d in selection.devices):
+            if selection.devices and not any(matches(d, slug) for d in selection.devices):
                 continue
             if variant not in spec.backend_variants(backend):
                 continue
@@ -187,19 +216,7 @@ def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) ->
 def sweep_skips(matrix: Matrix, device_slugs: list[str], selection: Selection) -> dict[str, str]:
     """Cells of sweeps that carry `skip = "reason"`: the preset names them and says why not.
     A cell that another sweep asks for (say after a --set override) is measured, not skipped."""
-    skips: dict[str, str] = {}
-    wanted: set[str] = set()
-    for name, sweeps in matrix.sweeps.items():
-        if selection.workloads and name not in selection.workloads:
-            continue
-        spec = workloads.get(name)
-        for sweep in sweeps:
-            keys = [c.key() for c in _expand_sweep(spec, sweep, device_slugs, selection)]
-            if "skip" in sweep:
-                skips.update((key, str(sweep["skip"])) for key in keys)
-            else:
-                wanted.update(keys)
-    return {key: why for key, why in skips.items() if key not in wanted}
+    return expand_all(matrix, device_slugs, selection).sweep_skips
 
 
 def planned_skips(cells: list[Cell], ignored_axes: dict[str, dict[str, str]]) -> dict[str, str]:

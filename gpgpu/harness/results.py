@@ -75,6 +75,11 @@ class Results:
         self.db.commit()
         return int(cur.lastrowid)
 
+    def update_matrix(self, run_id: int, matrix: dict) -> None:
+        """Replace a run's stored matrix (a resume that extends the plan to a new device)."""
+        self.db.execute("UPDATE runs SET matrix=? WHERE id=?", (json.dumps(matrix), run_id))
+        self.db.commit()
+
     def finish_run(self, run_id: int, status: str) -> None:
         self.db.execute("UPDATE runs SET finished=?, status=? WHERE id=?", (now(), status, run_id))
         self.db.commit()

@@ -8,13 +8,12 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from gpgpu import backends, workloads
-from gpgpu.backends.base import DeviceInfo
+from gpgpu import workloads
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import provenance
-from gpgpu.harness.matrix import Matrix, Selection, expand, planned_skips, sweep_skips
+from gpgpu.harness import plan as plan_mod
+from gpgpu.harness.matrix import Matrix, Selection, matches
 from gpgpu.harness.results import Results
-from gpgpu.workloads import ceiling
 from gpgpu.workloads.spec import Cell
 
 STARTUP_TIMEOUT_S = 300.0
@@ -127,64 +126,32 @@ class DeviceWorker:
         self.proc = self.conn = None
 
 
-def plan_cells(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]],
-               with_ceilings: bool) -> dict[str, list[Cell]]:
-    """Cells per device, ceilings first (every cell's fraction needs them)."""
-    slugs = [d["slug"] for d in devices]
-    selection.validate(matrix, slugs)
-    cells = expand(matrix, slugs, selection)
-    if not cells:
-        raise GpgpuError("the matrix and filters select no cells on the devices here: "
-                         + (", ".join(slugs) or "(no devices)"))
-    per_device: dict[str, list[Cell]] = {}
-    for info in devices:
-        mine = by_inputs([c for c in cells if c.device == info["slug"]])
-        if not mine:
-            continue
-        if with_ceilings and info["backend"] in backends.KERNEL_BACKENDS:
-            mine = ceiling.cells_for(DeviceInfo.from_dict(info)) + mine
-        per_device[info["slug"]] = mine
-    return per_device
-
-
-def by_inputs(cells: list[Cell]) -> list[Cell]:
-    """Cells sharing inputs run back to back: inputs are drawn once per device, and the cells a
-    ratio compares (variants of one problem) are measured close together."""
-    first_seen: dict[tuple, int] = {}
-    for c in cells:
-        first_seen.setdefault(_input_key(c), len(first_seen))
-    return sorted(cells, key=lambda c: first_seen[_input_key(c)])
-
-
-def _input_key(cell: Cell) -> tuple:
-    spec = workloads.get(cell.workload)
-    return (cell.workload, *(cell.p[a] for a in spec.input_axes))
-
-
 def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[str],
         on_progress: Callable[[Progress], None] | None = None) -> int:
-    """Measure the matrix into the database; returns the run id. Ctrl-C keeps what was measured."""
+    """Measure the matrix into the database; returns the run id. Ctrl-C keeps what was measured.
+    A resumed run replays its stored plan (cells already stored are not measured again) and, for
+    a device it did not plan, expands its stored matrix and filters for that device."""
     found = discover()
     devices = available_devices(found)
-    per_device = plan_cells(matrix, selection, devices, options.ceilings)
     results = Results(options.database)
     try:
-        run_id, done = _open_run(results, options, matrix, found, argv)
-        if options.resume is not None:  # a resumed run keeps its own seed and stopping rule
-            stored = results.run(run_id)
-            options.seed, options.measure = stored["seed"], stored["matrix"].get("measure", options.measure)
+        if options.resume is None:
+            planned = plan_mod.build(matrix, selection, devices, options.ceilings)
+            run_id = _start_run(results, options, matrix, selection, planned, found, argv)
+            done: set[str] = set()
+        else:
+            run_id, planned = _resume_plan(results, options, matrix, selection, devices)
+            done = results.done_keys(run_id)
         for info in devices:
-            if info["slug"] in per_device:
+            if info["slug"] in planned.cells:
                 results.add_device(run_id, info)
-        todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in per_device.items()}
-        skips = planned_skips([c for cells in per_device.values() for c in cells],
-                              {d["slug"]: d.get("ignored_axes", {}) for d in devices})
-        skips.update(sweep_skips(matrix, list(per_device), selection))
+        todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in planned.cells.items()
+                if any(d["slug"] == slug for d in devices)}
         total = sum(len(c) for c in todo.values())
         status = "interrupted"
         try:
-            _measure_all(results, run_id, todo, skips, options, total, on_progress)
-            status = "complete"
+            _measure_all(results, run_id, todo, planned.skips, options, total, on_progress)
+            status = "complete" if not _missing_devices(planned, devices) else "interrupted"
         finally:
             results.finish_run(run_id, status)
         return run_id
@@ -192,15 +159,41 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
         results.close()
 
 
-def _open_run(results: Results, options: RunOptions, matrix: Matrix, found: dict, argv: list[str]):
-    if options.resume is not None:
-        results.run(options.resume)  # raises with the valid ids when it does not exist
-        return options.resume, results.done_keys(options.resume)
+def _start_run(results: Results, options: RunOptions, matrix: Matrix, selection: Selection,
+               planned: plan_mod.Plan, found: dict, argv: list[str]) -> int:
     prov = provenance.collect(argv)
     prov["backends"] = {name: entry["reason"] for name, entry in found.items()}
-    run_id = results.start_run(prov["command"], options.seed,
-                               {**matrix.as_dict(), "measure": options.measure}, prov)
-    return run_id, set()
+    # what the code meant by each workload: the readout of this run must not depend on later code
+    prov["specs"] = {name: workloads.get(name).summary() for name in (*workloads.WORKLOADS, workloads.CEILING)}
+    stored = {**matrix.as_dict(), "measure": options.measure, "selection": selection.as_dict(),
+              "ceilings": options.ceilings, "plan": planned.as_dict()}
+    return results.start_run(prov["command"], options.seed, stored, prov)
+
+
+def _resume_plan(results: Results, options: RunOptions, matrix: Matrix, selection: Selection,
+                 devices: list[dict[str, Any]]) -> tuple[int, plan_mod.Plan]:
+    """The stored plan of the run being resumed, extended to devices it lacks (expanded from the
+    run's own matrix and filters). A run stored before plans were kept is expanded afresh."""
+    stored = results.run(options.resume)  # raises with the valid ids when it does not exist
+    options.seed, options.measure = stored["seed"], stored["matrix"].get("measure", options.measure)
+    saved = stored["matrix"]
+    if "plan" not in saved:
+        return options.resume, plan_mod.build(matrix, selection, devices, options.ceilings)
+    planned = plan_mod.Plan.from_dict(saved["plan"])
+    run_matrix = Matrix(saved.get("source", ""), saved.get("measure", {}), saved.get("sweeps", {}))
+    run_selection = Selection.from_dict(saved.get("selection", {}))
+    new = [d for d in devices if d["slug"] not in planned.cells
+           and any(matches(p, d["slug"]) for p in selection.devices)]
+    if new:
+        run_selection.devices = [d["slug"] for d in new]
+        planned.extend(plan_mod.build(run_matrix, run_selection, new, saved.get("ceilings", options.ceilings)))
+        results.update_matrix(options.resume, {**saved, "plan": planned.as_dict()})
+    return options.resume, planned
+
+
+def _missing_devices(planned: plan_mod.Plan, devices: list[dict[str, Any]]) -> list[str]:
+    present = {d["slug"] for d in devices}
+    return [slug for slug in planned.cells if slug not in present]
 
 
 def _measure_all(results, run_id, todo, skips, options, total, on_progress) -> None:

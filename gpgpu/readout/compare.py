@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from gpgpu.errors import GpgpuError
+from gpgpu.readout import specs
 from gpgpu.readout.tables import render
 
 ALPHA = 0.05
@@ -86,39 +87,31 @@ def relative_noise(samples: np.ndarray, stored: float | None = None) -> float:
 
 
 def mann_whitney_p(a: np.ndarray, b: np.ndarray) -> float:
-    """Two-sided p-value of the Mann-Whitney U test: normal approximation with the tie
-    correction and a continuity correction (numpy only)."""
+    """Two-sided p-value of the Mann-Whitney U test (scipy.stats: the normal approximation with
+    tie and continuity corrections, which is what sample sets of timings with ties need)."""
+    from scipy.stats import mannwhitneyu
+
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    n1, n2 = a.size, b.size
-    both = np.concatenate([a, b])
-    order = np.argsort(both, kind="mergesort")
-    ranks = np.empty(both.size, dtype=np.float64)
-    ranks[order] = np.arange(1, both.size + 1)
-    values, inverse, counts = np.unique(both, return_inverse=True, return_counts=True)
-    if values.size < both.size:  # average ranks over ties
-        sums = np.bincount(inverse, weights=ranks)
-        ranks = (sums / counts)[inverse]
-    u = float(ranks[:n1].sum()) - n1 * (n1 + 1) / 2
-    mean = n1 * n2 / 2
-    n = n1 + n2
-    tie_term = float(((counts**3) - counts).sum()) / (n * (n - 1))
-    var = n1 * n2 / 12 * ((n + 1) - tie_term)
-    if var <= 0:
-        return 1.0
-    z = (abs(u - mean) - 0.5) / math.sqrt(var)
-    return float(min(1.0, math.erfc(max(z, 0.0) / math.sqrt(2))))
+    if np.ptp(np.concatenate([a, b])) == 0:
+        return 1.0  # every sample equal: nothing to rank
+    return float(mannwhitneyu(a, b, alternative="two-sided", method="asymptotic", use_continuity=True).pvalue)
 
 
 def bootstrap_ratio_ci(a: np.ndarray, b: np.ndarray, resamples: int = RESAMPLES,
                        seed: int = 0) -> tuple[float, float]:
-    """95% percentile interval of median(B) / median(A) over seeded resamples of both sets."""
-    rng = np.random.default_rng(seed)
+    """95% percentile interval of median(B) / median(A) over seeded resamples of both sets
+    (scipy.stats.bootstrap, unpaired; the percentile method, since BCa's jackknife is costly and
+    unstable for medians of a few dozen samples)."""
+    from scipy.stats import bootstrap
+
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    med_a = np.median(a[rng.integers(0, a.size, (resamples, a.size))], axis=1)
-    med_b = np.median(b[rng.integers(0, b.size, (resamples, b.size))], axis=1)
-    ratios = med_b / med_a
-    low, high = np.percentile(ratios, [2.5, 97.5])
-    return float(low), float(high)
+
+    def ratio(x, y, axis=-1):
+        return np.median(y, axis=axis) / np.median(x, axis=axis)
+
+    result = bootstrap((a, b), ratio, n_resamples=resamples, paired=False, vectorized=True,
+                       confidence_level=0.95, method="percentile", rng=np.random.default_rng(seed))
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def decide(a, b, noise_a: float | None = None, noise_b: float | None = None,
@@ -238,7 +231,7 @@ def _fingerprint(run: dict[str, Any], slug: str) -> str | None:
 
 def _compare_cell(key, a, b, run_a, run_b, threshold, noise) -> Row:
     some = a or b
-    row = Row(key, "", "", device=some["device"], label=_label(some))
+    row = Row(key, "", "", device=some["device"], label=_label(run_a if a is not None else run_b, some))
     if a is None or b is None:
         row.verdict = "only in A" if b is None else "only in B"
         row.reason = f"{some['status']} in {'A' if b is None else 'B'}"
@@ -275,15 +268,8 @@ def _compare_cell(key, a, b, run_a, run_b, threshold, noise) -> Row:
     return row
 
 
-def _label(cell: dict[str, Any]) -> str:
-    from gpgpu import workloads
-    from gpgpu.workloads.axes import format_state
-
-    try:
-        axes = workloads.get(cell["workload"]).axes
-    except GpgpuError:  # a workload this version does not know (an imported or newer run)
-        axes = {}
-    return f"{cell['workload']}/{cell['variant']} {format_state(axes, cell['params'])}"
+def _label(run: dict[str, Any], cell: dict[str, Any]) -> str:
+    return f"{cell['workload']}/{cell['variant']} {specs.state(run, cell)}"
 
 
 def counts(rows: list[Row]) -> dict[str, int]:

@@ -1,19 +1,53 @@
-"""Plain-text tables of devices and runs (the CLI's output; reports live in gpgpu/report/)."""
+"""Plain-text tables of devices and runs (the CLI's output; the report lives in readout/report/).
+
+Tables are laid out by rich: on a terminal they fit its width, wrapping the long columns (the
+cell's state, reasons) instead of running off the edge; in a pipe or a file they take a fixed
+width (a row per line) so logs stay greppable. No borders: the first column starts each line, as a grep expects.
+Which pivots and contrasts are printed is each workload's declared readout, as stored with the run.
+"""
 
 from __future__ import annotations
 
+import io
+import os
+import sys
 from typing import Any, Iterable
 
 from gpgpu import workloads
+from gpgpu.readout import specs
 from gpgpu.readout.ceilings import cell_rate, device_ceilings, with_fractions
-from gpgpu.workloads.axes import format_state
+
+WRAP_MIN = 24  # narrowest a folding column gets
+PIPE_WIDTH = 10_000  # not on a terminal: one line per row, whatever its length (greppable logs)
 
 
-def render(headers: list[str], rows: Iterable[list[Any]]) -> str:
-    rows = [["" if v is None else str(v) for v in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
-    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
-    return "\n".join([line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)])
+def output_width() -> int:
+    """The terminal's width on a terminal, else PIPE_WIDTH (COLUMNS overrides both)."""
+    if os.environ.get("COLUMNS", "").isdigit():
+        return int(os.environ["COLUMNS"])
+    if sys.stdout.isatty():
+        return os.get_terminal_size(sys.stdout.fileno()).columns
+    return PIPE_WIDTH
+
+
+def render(headers: list[str], rows: Iterable[list[Any]], wrap: tuple[int, ...] = (),
+           width: int | None = None) -> str:
+    """A borderless table; the columns in `wrap` fold onto more lines when the width is short."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(box=None, pad_edge=False, show_edge=False, header_style="bold", collapse_padding=True)
+    for i, header in enumerate(headers):
+        if i in wrap:  # takes what the others leave, but never vanishes
+            table.add_column(header, overflow="fold", min_width=max(WRAP_MIN, len(header)))
+        else:
+            table.add_column(header, no_wrap=True, min_width=len(header))
+    for row in rows:
+        table.add_row(*("" if v is None else str(v) for v in row))
+    buffer = io.StringIO()
+    Console(file=buffer, width=width or output_width(), color_system=None, highlight=False,
+            soft_wrap=False).print(table)
+    return "\n".join(line.rstrip() for line in buffer.getvalue().rstrip("\n").splitlines())
 
 
 def _size(nbytes: int | None) -> str:
@@ -32,12 +66,13 @@ def devices_table(found: dict[str, Any]) -> str:
             rows.append([backend, "unavailable", entry["reason"], "", "", "", "", "", ""])
         for d in entry["devices"]:
             sizes = d.get("max_work_item_sizes") or []
-            rows.append([backend, d["slug"], d["name"], d.get("compute_units"),
-                         f"{d.get('max_work_group_size')} {tuple(sizes[:3]) if sizes else ''}".strip(),
+            group = f"{d.get('max_work_group_size')} {tuple(sizes[:3]) if sizes else ''}".strip()
+            rows.append([backend, d["slug"], d["name"], d.get("compute_units") or "",
+                         group if d.get("max_work_group_size") else "",
                          _size(d.get("local_mem_bytes")), d.get("subgroup_width") or "",
                          _size(d.get("global_mem_bytes")), f"{d.get('api_version')} | {d.get('driver_version')}"])
     return render(["backend", "device", "name", "CUs", "max work-group", "local mem", "subgroup",
-                   "global mem", "API | driver"], rows)
+                   "global mem", "API | driver"], rows, wrap=(2, 8))
 
 
 def _ms(seconds: float | None) -> str:
@@ -50,21 +85,23 @@ def _pct(fraction: float | None) -> str:
     return "" if fraction is None else f"{100 * fraction:.0f}%"
 
 
+def _unit(cell: dict[str, Any]) -> str:
+    return "GFLOP/s" if cell.get("traffic_kind") == "fma" else "GB/s"
+
+
 def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
     rows = []
     for c in with_fractions(run):
-        if c["workload"] == "ceiling" and not include_ceilings:
+        if c["workload"] == workloads.CEILING and not include_ceilings:
             continue
-        spec = workloads.get(c["workload"])
         rate = cell_rate(c)
-        unit = "GFLOP/s" if c.get("traffic_kind") == "fma" else "GB/s"
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
-        rows.append([c["device"], f"{c['workload']}/{c['variant']}", format_state(spec.axes, c["params"]),
-                     _ms(c.get("median_s")), f"{rate:.3g} {unit}" if rate else "",
+        rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
+                     _ms(c.get("median_s")), f"{rate:.3g} {_unit(c)}" if rate else "",
                      _pct(c.get("ceiling_fraction")), _pct(c.get("best_fraction")),
                      _ms(c.get("e2e_median_s")), status])
     return render(["device", "variant", "state", "median ms", "rate", "% ceiling", "% best",
-                   "end-to-end ms", "verified"], rows)
+                   "end-to-end ms", "verified"], rows, wrap=(2, 8))
 
 
 def ceilings_table(run: dict[str, Any]) -> str:
@@ -75,7 +112,7 @@ def ceilings_table(run: dict[str, Any]) -> str:
             shape = " ".join(f"{k}={v}" for k, v in c["params"].items() if k != "n")
             rows.append([slug, kind, f"{c['rate']:.4g} {unit}", shape,
                          _size(c["working_set_bytes"]) if kind != "fma" else ""])
-    return render(["device", "ceiling", "rate", "best launch shape", "working set"], rows)
+    return render(["device", "ceiling", "rate", "best launch shape", "working set"], rows, wrap=(3,))
 
 
 def summary_line(run: dict[str, Any]) -> str:
@@ -86,30 +123,49 @@ def summary_line(run: dict[str, Any]) -> str:
     return f"run {run['id']} ({run['status']}) in {run['database']}: {parts}"
 
 
-def access_flip_table(run: dict[str, Any]) -> str:
-    """Per device, the fastest verified reduce sum at the largest n, and the fastest cell of the
-    other access pattern beside it (its rate as a fraction of the winner's): the CPU/GPU flip."""
-    cells = [c for c in with_fractions(run) if c["workload"] == "reduce" and c["status"] == "verified"
-             and c["params"].get("op") == "sum" and c.get("gbps") and "access" in c["params"]]
+def contrast_tables(run: dict[str, Any]) -> list[str]:
+    """For each workload that declares a contrast axis (reduce: access), per device, the fastest
+    verified cell at the largest problem and the fastest with another value of that axis beside
+    it: the CPU/GPU flips the suite exists to show."""
+    blocks = []
+    for workload in specs.workload_order(run):
+        readout = specs.readout(run, workload)
+        if readout.get("contrast"):
+            text = contrast_table(run, workload, readout["contrast"], readout.get("contrast_where") or {})
+            if text:
+                blocks.append(text)
+    return blocks
+
+
+def contrast_table(run: dict[str, Any], workload: str, axis: str, where: dict[str, Any]) -> str:
+    size_axis = (specs.problem_axes(run, workload) or ("",))[0]
+    cells = [c for c in with_fractions(run) if c["workload"] == workload and c["status"] == "verified"
+             and c.get("gbps") and axis in c["params"]
+             and all(c["params"].get(k) == v for k, v in where.items())]
+    if not cells:
+        return ""
+    launch = specs.axes_with_role(run, workload, specs.LAUNCH)
     rows = []
     for device in sorted({c["device"] for c in cells}):
         mine = [c for c in cells if c["device"] == device]
-        n = max(c["params"]["n"] for c in mine)
-        mine = [c for c in mine if c["params"]["n"] == n]
+        largest = max(c["params"].get(size_axis, 0) for c in mine)
+        mine = [c for c in mine if c["params"].get(size_axis, 0) == largest]
         best = max(mine, key=lambda c: c["gbps"])
-        other = [c for c in mine if c["params"]["access"] != best["params"]["access"]]
+        other = [c for c in mine if c["params"][axis] != best["params"][axis]]
         loser = max(other, key=lambda c: c["gbps"]) if other else None
-        rows.append([device, f"2^{n.bit_length() - 1}", _winner(best), f"{best['gbps']:.4g} GB/s",
-                     _pct(best.get("ceiling_fraction")), _winner(loser) if loser else "",
+        rows.append([device, specs.format_value(specs.axis_kind(run, workload, size_axis), largest),
+                     _winner(best, axis, launch), f"{best['gbps']:.4g} GB/s", _pct(best.get("ceiling_fraction")),
+                     _winner(loser, axis, launch) if loser else "",
                      f"{loser['gbps']:.4g} GB/s ({loser['gbps'] / best['gbps']:.0%} of winner)" if loser else ""])
-    return render(["device", "n", "fastest sum (variant, access)", "rate", "% ceiling",
-                   "fastest with the other access", "its rate"], rows)
+    chosen = " ".join(f"{k}={v}" for k, v in where.items())
+    return render(["device", size_axis, f"fastest {workload} {chosen} (variant, {axis})".replace("  ", " "),
+                   "rate", "% ceiling", f"fastest with another {axis}", "its rate"], rows, wrap=(2, 5))
 
 
-def _winner(cell: dict[str, Any]) -> str:
+def _winner(cell: dict[str, Any], axis: str, launch: tuple[str, ...]) -> str:
     p = cell["params"]
-    shape = " ".join(f"{k}={p[k]}" for k in ("local_size", "items_per_thread", "vector_width") if k in p)
-    return f"{cell['variant']} {p['access']} ({shape})"
+    shape = " ".join(f"{k}={p[k]}" for k in launch if k in p)
+    return f"{cell['variant']} {p[axis]} ({shape})"
 
 
 def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis: str) -> str:
@@ -135,11 +191,16 @@ def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis:
     return "\n\n".join(blocks)
 
 
+def declared_pivot_tables(run: dict[str, Any]) -> list[str]:
+    """The variant x axis pivot each workload asks `gpgpu run` / `show` to print (its table_pivot)."""
+    out = []
+    for workload in specs.workload_order(run):
+        axis = specs.readout(run, workload).get("table_pivot")
+        text = pivot_tables(run, workload, "variant", axis) if axis else ""
+        if text:
+            out.append(text)
+    return out
+
+
 def _row_value(cell: dict[str, Any], axis: str) -> str:
     return cell["variant"] if axis == "variant" else str(cell["params"].get(axis))
-
-
-def conv2d_pivot_tables(run: dict[str, Any]) -> str:
-    """conv2d's variant x mask pivot (best GB/s per pair per device): which memory space wins
-    for which mask size and shape. Empty when the run has no verified conv2d cells."""
-    return pivot_tables(run, "conv2d", "variant", "mask")

@@ -11,16 +11,10 @@ from typing import Any
 
 from gpgpu import workloads
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
-from gpgpu.errors import BadInput
+from gpgpu.readout import specs
 from gpgpu.readout.ceilings import cell_rate, device_ceilings
-from gpgpu.workloads.axes import format_value
+from gpgpu.workloads.spec import Picture
 
-# Launch axes: the occupancy-style knobs a throughput curve is drawn against (DESIGN.md).
-LAUNCH_AXES = ("local_size", "group", "items_per_thread", "tile", "vector_width", "block_dim")
-# Memory-strategy pivots (variant x axis) the report looks for; absent axes produce nothing.
-MEMORY_PIVOTS = (("blur", "radius"), ("blur", "weights"), ("blur", "pixel"), ("blur", "items_per_thread"),
-                 ("conv2d", "mask"), ("conv2d", "mask_memory"), ("reduce", "access"), ("reduce", "finish"),
-                 ("reduce", "vector_width"))
 MAX_SERIES = 6  # lines per occupancy panel: beyond that a plot stops being readable
 
 
@@ -40,30 +34,9 @@ def rate_unit(cell: dict[str, Any]) -> str:
     return "GFLOP/s" if cell.get("traffic_kind") == "fma" else "GB/s"
 
 
-def state(cell: dict[str, Any], axes: tuple[str, ...] | None = None, drop: tuple[str, ...] = ()) -> str:
-    """`n=2^14 op=sum`, the DESIGN.md state format, over the given axes (default: all)."""
-    spec_axes = _spec_axes(cell["workload"])
-    names = [k for k in cell["params"] if (axes is None or k in axes) and k not in drop]
-    return " ".join(f"{k}={format_value(spec_axes.get(k), cell['params'][k])}" for k in names)
-
-
-def _spec_axes(workload: str) -> dict[str, Any]:
-    try:
-        return workloads.get(workload).axes
-    except BadInput:  # a run from an older or newer gpgpu may name a workload this one lacks
-        return {}
-
-
-def problem_axes(workload: str) -> tuple[str, ...]:
-    try:
-        return workloads.get(workload).problem_axes
-    except BadInput:
-        return ()
-
-
-def problem_key(cell: dict[str, Any]) -> tuple:
+def problem_key(run: dict[str, Any], cell: dict[str, Any]) -> tuple:
     """What a cell computes, apart from how: cells with equal keys are comparable across backends."""
-    axes = problem_axes(cell["workload"])
+    axes = specs.problem_axes(run, cell["workload"])
     return tuple((k, cell["params"][k]) for k in axes if k in cell["params"])
 
 
@@ -136,11 +109,13 @@ class Roofline:
     roofs: list[Roofs] = field(default_factory=list)
     points: list[RooflinePoint] = field(default_factory=list)
     unplaced: int = 0  # verified cells without flops: no intensity, so no place on the plot
+    workloads: list[str] = field(default_factory=list)  # the run's workload order (one marker each)
 
 
 def rooflines(run: dict[str, Any]) -> list[Roofline]:
     """One roofline per physical device, with every backend's roofs and verified cells on it."""
     by_hw: dict[str, Roofline] = {}
+    order = specs.workload_order(run)
     for slug in sorted(run["devices"]):
         hw = hardware_of(run, slug)
         by_hw.setdefault(hw, Roofline(hw, [])).devices.append(slug)
@@ -150,21 +125,23 @@ def rooflines(run: dict[str, Any]) -> list[Roofline]:
     for cell in measured(run):
         line = by_hw.setdefault(hardware_of(run, cell["device"]),
                                 Roofline(hardware_of(run, cell["device"]), [cell["device"]]))
-        point = _point(cell, line.roofs)
+        point = _point(run, cell, line.roofs)
         if point is None:
             line.unplaced += 1
         else:
             line.points.append(point)
+    for line in by_hw.values():
+        line.workloads = order
     return [by_hw[hw] for hw in sorted(by_hw)]
 
 
-def _point(cell: dict[str, Any], roofs: list[Roofs]) -> RooflinePoint | None:
+def _point(run: dict[str, Any], cell: dict[str, Any], roofs: list[Roofs]) -> RooflinePoint | None:
     at, gflops = intensity(cell), achieved_gflops(cell)
     if at is None or gflops is None:
         return None
     own = next((r for r in roofs if r.device == cell["device"]), None)
     return RooflinePoint(cell["backend"], cell["device"], cell["workload"], cell["variant"],
-                         f"{cell['workload']}/{cell['variant']} {state(cell)}", at, gflops,
+                         f"{cell['workload']}/{cell['variant']} {specs.state(run, cell)}", at, gflops,
                          cell.get("traffic_kind"), own.attainable(at, cell.get("traffic_kind")) if own else None)
 
 
@@ -199,28 +176,26 @@ def occupancy_curves(run: dict[str, Any]) -> list[Curve]:
     per combination of the other axes. Biggest working sets first: small problems are
     launch-latency bound and say little about occupancy."""
     groups: dict[tuple, dict[tuple, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    launch_axes = {w: specs.axes_with_role(run, w, specs.LAUNCH) for w in {c["workload"] for c in run["cells"]}}
     for cell in measured(run):
         if cell_rate(cell) is None:
             continue
-        for axis in LAUNCH_AXES:
+        for axis in launch_axes[cell["workload"]]:
             if axis in cell["params"]:
                 rest = tuple((k, v) for k, v in cell["params"].items() if k != axis)
                 groups[(cell["device"], cell["workload"], cell["variant"], axis)][rest].append(cell)
     curves = []
-    for (device, workload, variant, axis), by_rest in sorted(groups.items(), key=lambda kv: _curve_order(kv[0])):
+    order = lambda kv: (*kv[0][:3], launch_axes[kv[0][1]].index(kv[0][3]))  # noqa: E731
+    for (device, workload, variant, axis), by_rest in sorted(groups.items(), key=order):
         swept = [cells for cells in by_rest.values() if len({_hashable(c["params"][axis]) for c in cells}) >= 2]
         if not swept:
             continue
         swept.sort(key=lambda cells: (-_moved(cells[0]), -max(cell_rate(c) for c in cells)))
-        series = [_series(cells, axis, by_rest) for cells in swept[:MAX_SERIES]]
+        series = [_series(run, cells, axis, by_rest) for cells in swept[:MAX_SERIES]]
         curves.append(Curve(device, workload, variant, axis, rate_unit(swept[0][0]), series,
                             max(0, len(swept) - MAX_SERIES)))
     return curves
 
-
-def _curve_order(key: tuple) -> tuple:
-    device, workload, variant, axis = key
-    return (device, workload, variant, LAUNCH_AXES.index(axis))
 
 
 def _hashable(value: Any) -> Any:
@@ -231,11 +206,12 @@ def _moved(cell: dict[str, Any]) -> int:
     return (cell.get("bytes_read") or 0) + (cell.get("bytes_written") or 0)
 
 
-def _series(cells: list[dict], axis: str, by_rest: dict[tuple, list[dict]]) -> Series:
+def _series(run: dict[str, Any], cells: list[dict], axis: str, by_rest: dict[tuple, list[dict]]) -> Series:
     cells = sorted(cells, key=lambda c: _value_order(c["params"][axis]))
     # Label a series by the axes that differ between series; with one series, by its problem size.
     varying = {k for rest in by_rest for k, v in rest if any(dict(o).get(k) != v for o in by_rest)}
-    label = state(cells[0], tuple(varying) or problem_axes(cells[0]["workload"])[:1], drop=(axis,))
+    label = specs.state(run, cells[0], tuple(varying) or specs.problem_axes(run, cells[0]["workload"])[:1],
+                        drop=(axis,))
     return Series(label or cells[0]["variant"], [c["params"][axis] for c in cells],
                   [cell_rate(c) for c in cells],
                   [(c["detail"].get("occupancy") or {}).get("theoretical_occupancy") for c in cells])
@@ -258,24 +234,22 @@ def backend_comparisons(run: dict[str, Any]) -> list[Comparison]:
         rate = cell_rate(cell)
         if rate is None:
             continue
-        key = (hardware_of(run, cell["device"]), problem_key(cell))
+        key = (hardware_of(run, cell["device"]), problem_key(run, cell))
         current = best[cell["workload"]][key].get(cell["backend"])
         if current is None or rate > cell_rate(current):
             best[cell["workload"]][key][cell["backend"]] = cell
     out = []
-    for workload in sorted(best, key=_workload_order):
+    order = specs.workload_order(run)
+    for workload in sorted(best, key=lambda w: (order.index(w) if w in order else len(order), w)):
         table = best[workload]
         backends = sorted({b for per in table.values() for b in per})
         rows = []
         for (hw, _), per in sorted(table.items(), key=lambda kv: (kv[0][0], _problem_order(kv[0][1]))):
             any_cell = next(iter(per.values()))
-            rows.append((hw, state(any_cell, problem_axes(workload)), per))
+            rows.append((hw, specs.state(run, any_cell, specs.problem_axes(run, workload)), per))
         out.append(Comparison(workload, backends, rows, rate_unit(any_cell)))
     return out
 
-
-def _workload_order(name: str) -> tuple:
-    return (workloads.WORKLOADS.index(name) if name in workloads.WORKLOADS else len(workloads.WORKLOADS), name)
 
 
 def _problem_order(problem: tuple) -> tuple:
@@ -296,8 +270,12 @@ class Pivot:
 
 def memory_pivots(run: dict[str, Any]) -> list[Pivot]:
     out = []
-    for workload, axis in MEMORY_PIVOTS:
-        cells = [c for c in measured(run) if c["workload"] == workload and axis in c["params"] and c.get("gbps")]
+    verified = measured(run)
+    present = {c["workload"] for c in verified}
+    pivots = [(w, axis) for w in specs.workload_order(run) if w in present
+              for axis in specs.readout(run, w).get("pivots", ())]
+    for workload, axis in pivots:
+        cells = [c for c in verified if c["workload"] == workload and axis in c["params"] and c.get("gbps")]
         for device in sorted({c["device"] for c in cells}):
             mine = [c for c in cells if c["device"] == device]
             columns = sort_values(c["params"][axis] for c in mine)
@@ -327,7 +305,8 @@ def host_memory_rows(run: dict[str, Any]) -> list[HostMemoryRow]:
     rows = []
     for c in measured(run):
         if c.get("e2e_median_s") and c.get("median_s") and "host_memory" in c["params"]:
-            rows.append(HostMemoryRow(c["device"], f"{c['workload']}/{c['variant']} {state(c, drop=('host_memory',))}",
+            rows.append(HostMemoryRow(c["device"], f"{c['workload']}/{c['variant']} "
+                                      f"{specs.state(run, c, drop=('host_memory',))}",
                                       str(c["params"]["host_memory"]), c["median_s"], c["e2e_median_s"]))
     return sorted(rows, key=lambda r: (r.device, r.label, r.host_memory))
 
@@ -445,8 +424,15 @@ def baseline_ratios(run: dict[str, Any], baseline: dict[str, Any]) -> tuple[list
     return ratios, len(set(mine) - set(theirs)), len(set(theirs) - set(mine))
 
 
-# ---- blur images ------------------------------------------------------------------------------
-def blur_radii(run: dict[str, Any]) -> list[int]:
-    """The radii this run verified blur cells at: the pictures show what those blurs do."""
-    return sorted({int(c["params"]["radius"]) for c in measured(run)
-                   if c["workload"] == "blur" and "radius" in c["params"]})
+# ---- workload pictures ------------------------------------------------------------------------
+def pictures(run: dict[str, Any]) -> list[tuple[str, Picture]]:
+    """(workload, picture) for each workload's pictures, given the params of its verified cells
+    (drawn from the workload's reference, not from the run)."""
+    by_workload: dict[str, list[dict]] = defaultdict(list)
+    for c in measured(run):
+        by_workload[c["workload"]].append(c["params"])
+    out: list[tuple[str, Picture]] = []
+    for name in specs.workload_order(run):
+        if name in by_workload and name in workloads.WORKLOADS:
+            out.extend((name, picture) for picture in workloads.get(name).pictures(by_workload[name]))
+    return out

@@ -19,7 +19,7 @@ DPI = 100
 BACKEND_ORDER = ("opencl", "glsl", "warp", "numpy", "jax", "cupy", "opencv", "scipy")
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#17becf",
            "#bcbd22", "#ff7f0e")
-WORKLOAD_MARKERS = {"reduce": "o", "blur": "s"}
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*")  # one per workload, in the run's order
 KIND_STYLES = {"read": "-", "copy": "--"}
 
 
@@ -62,7 +62,7 @@ def roofline_png(line: Roofline) -> bytes:
             ax.axhline(roof.fma, color=colour, ls=":", lw=1.4, label=f"{roof.backend} fma roof {roof.fma:.3g} GFLOP/s")
     for (backend, workload), group in _by_backend_workload(line).items():
         ax.scatter([p.intensity for p in group], [p.gflops for p in group], s=28, alpha=0.8,
-                   color=backend_colour(backend), marker=WORKLOAD_MARKERS.get(workload, "^"),
+                   color=backend_colour(backend), marker=_marker(line, workload),
                    edgecolors="black", linewidths=0.4, label=f"{backend} {workload} cells ({len(group)})")
     ax.set_xlim(lo, hi)
     _plain_log_ticks(ax)
@@ -97,6 +97,11 @@ def _intensity_range(line: Roofline) -> tuple[float, float]:
     if not xs:
         return 0.01, 100.0
     return min(xs) / 4, max(xs) * 4
+
+
+def _marker(line: Roofline, workload: str) -> str:
+    index = line.workloads.index(workload) if workload in line.workloads else len(line.workloads)
+    return MARKERS[index % len(MARKERS)]
 
 
 def _by_backend_workload(line: Roofline) -> dict[tuple[str, str], list]:
@@ -178,9 +183,9 @@ def _short(text: str, width: int = 60) -> str:
     return text if len(text) <= width else text[: width - 1] + "…"
 
 
-# ---- blur pictures ----------------------------------------------------------------------------
-def blur_png(image: np.ndarray, blurred: dict[int, np.ndarray]) -> bytes:
-    panels = [("input", image)] + [(f"radius {r} (sigma {r / 3:.2g})", out) for r, out in blurred.items()]
+# ---- workload pictures ------------------------------------------------------------------------
+def panels_png(panels: list[tuple[str, np.ndarray]]) -> bytes:
+    """Greyscale images in [0, 1] side by side, each with its label."""
     fig = _figure(2.6 * len(panels), 2.9)
     for i, (title, pixels) in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), i + 1)

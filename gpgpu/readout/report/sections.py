@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from gpgpu.readout.report import data, pictures, plots
+from gpgpu.readout.report import data, plots
 from gpgpu.readout.report.document import Document, Figure, Section, Table, Text, slug
 
 MAX_ROOFLINE_ROWS = 20  # the plot has every cell; the table names the ones nearest their roof
@@ -17,7 +17,7 @@ def build(run: dict[str, Any], baseline: dict[str, Any] | None = None) -> Docume
     names = _Names()
     doc = Document(f"gpgpu report: run {run['id']} ({run['status']})")
     doc.sections = [summary(run), rooflines(run, names), occupancy(run, names), backends(run, names),
-                    memory(run), correctness(run), blur_pictures(run, names)]
+                    memory(run), correctness(run), *workload_pictures(run, names)]
     if baseline is not None:
         doc.sections.append(baseline_section(run, baseline))
     doc.sections.append(provenance(run))
@@ -249,17 +249,10 @@ def correctness(run: dict[str, Any]) -> Section:
     return section
 
 
-def blur_pictures(run: dict[str, Any], names: _Names) -> Section | None:
-    radii = data.blur_radii(run)
-    if not radii:
-        return None
-    card = pictures.test_card()
-    shown = pictures.blurred(card, radii)
-    return Section("Blur pictures").add(
-        Figure(names("blur"), plots.blur_png(card, shown),
-               f"A {card.shape[0]}x{card.shape[1]} test card and its blur at radius "
-               f"{', '.join(map(str, shown))}, rendered by the float64 NumPy reference the blur cells were "
-               "verified against (not a device's output: the report reads results only)."))
+def workload_pictures(run: dict[str, Any], names: _Names) -> list[Section]:
+    """A section per picture a workload draws for this run (blur: its reference at the run's radii)."""
+    return [Section(picture.title).add(Figure(names(workload), plots.panels_png(picture.panels), picture.caption))
+            for workload, picture in data.pictures(run)]
 
 
 def baseline_section(run: dict[str, Any], baseline: dict[str, Any]) -> Section:

@@ -190,6 +190,11 @@ class Blur(Workload):
         ok = max_err <= tol
         return Check(ok, max_err, rel, tol, f"interior {inner_max:.3g}, border {border_max:.3g}")
 
+    def pictures(self, verified: list[dict]) -> list:
+        from gpgpu.workloads.blur.pictures import pictures
+
+        return pictures(verified)
+
     def traffic(self, cell: Cell) -> Traffic:
         """Compulsory traffic: the image read once and written once, in its storage type."""
         pixel = cell.p.get("pixel", "r32f")

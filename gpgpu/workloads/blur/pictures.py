@@ -1,12 +1,13 @@
-"""The blur pictures: a deterministic test card, blurred by the float64 NumPy reference that every
-blur cell was verified against. The report reads results only, so it does not re-run a device:
-these pictures show what the verified computation does, not one device's output."""
+"""The report's blur pictures: a deterministic test card, blurred by the float64 NumPy reference
+that every blur cell was verified against, at the radii the run verified. The report reads results
+only, so it does not re-run a device: these show what the verified computation does."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from gpgpu.workloads.blur import gaussian_weights, separable_reference
+from gpgpu.workloads.spec import Picture
 
 SIDE = 256
 MAX_PANELS = 3  # radii shown beside the input
@@ -29,9 +30,18 @@ def test_card(side: int = SIDE, seed: int = 1234) -> np.ndarray:
     return np.clip(card, 0.0, 1.0).astype(np.float32)
 
 
-def blurred(image: np.ndarray, radii: list[int]) -> dict[int, np.ndarray]:
-    """The reference blur at up to MAX_PANELS of the radii, spread from smallest to largest."""
+def pictures(verified: list[dict]) -> list[Picture]:
+    """The test card and its reference blur at (up to three of) the verified radii."""
+    radii = sorted({int(p["radius"]) for p in verified if "radius" in p})
+    if not radii:
+        return []
+    card = test_card()
     if len(radii) > MAX_PANELS:
         picks = np.linspace(0, len(radii) - 1, MAX_PANELS).round().astype(int)
         radii = [radii[i] for i in sorted(set(picks))]
-    return {r: separable_reference(image, gaussian_weights(r)) for r in radii}
+    panels = [("input", card)] + [(f"radius {r} (sigma {r / 3:.2g})", separable_reference(card, gaussian_weights(r)))
+                                  for r in radii]
+    caption = (f"A {card.shape[0]}x{card.shape[1]} test card and its blur at radius {', '.join(map(str, radii))}, "
+               "rendered by the float64 NumPy reference the blur cells were verified against (not a device's "
+               "output: the report reads results only).")
+    return [Picture("Blur pictures", panels, caption)]
