@@ -8,6 +8,7 @@ import os
 import sys
 from typing import Any
 
+from gpgpu import plugins
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import matrix as matrix_mod
 from gpgpu.harness import results, runner
@@ -25,6 +26,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
+        plugins.load()
         return args.func(args, argv)
     except GpgpuError as exc:
         print(f"gpgpu: error: {exc}", file=sys.stderr)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import open_all, selected_backends
 
@@ -85,3 +86,65 @@ def test_builds_are_cached(slug):
     extra = {"KERNEL_READ": 1} if slug.startswith("glsl") else {}
     first = device.build(source, {**defines(cell), **extra})
     assert device.build(source, {**defines(cell), **extra}) is first
+
+
+# ---- the written contract (gpgpu/backends/contract.py), for every device present ----------------
+KERNEL_SLUGS = [s for s in open_all() if s.split(":")[0] in backends.KERNEL_BACKENDS]
+
+
+@pytest.mark.parametrize("slug", list(open_all()))
+def test_every_device_keeps_its_protocol(slug):
+    from gpgpu.backends.contract import BaselineDevice, KernelDevice
+
+    device = open_all()[slug]
+    assert isinstance(device, BaselineDevice)
+    assert isinstance(device, KernelDevice) == (device.info.backend in backends.KERNEL_BACKENDS)
+
+
+@pytest.mark.parametrize("slug", KERNEL_SLUGS)
+def test_host_strategies_place_the_data_or_skip_with_the_devices_reason(slug):
+    from gpgpu.backends.contract import HostInput
+    from gpgpu.errors import Skip
+
+    device = open_all()[slug]
+    host = np.arange(1024, dtype=np.float32) * 0.5
+    for strategy, reason in device.info.host_memory.items():
+        if reason:
+            with pytest.raises(Skip) as skip:
+                device.input_buffer(host, strategy)
+            assert reason in skip.value.reason and strategy in skip.value.reason
+            continue
+        placed = device.input_buffer(host, strategy)
+        assert isinstance(placed, HostInput)
+        placed.upload()
+        device.synchronize()
+        np.testing.assert_array_equal(device.download(placed.arg, host.shape, np.float32), host, err_msg=strategy)
+
+
+@pytest.mark.parametrize("slug", KERNEL_SLUGS)
+def test_fill_then_download_and_the_timer(slug):
+    device = open_all()[slug]
+    buffer = device.empty((4096,), np.float32)
+    device.fill(buffer, np.nan, 4096)
+    elapsed = device.time(lambda: device.fill(buffer, 2.5, 1000))
+    got = device.download(buffer, (4096,), np.float32)
+    assert np.all(got[:1000] == 2.5) and np.all(np.isnan(got[1000:]))
+    assert isinstance(elapsed, float) and 0 < elapsed < 10
+
+
+@pytest.mark.parametrize("slug", KERNEL_SLUGS)
+def test_kernel_report_names_the_kernel(slug):
+    from gpgpu.workloads.ceiling import defines
+    from gpgpu.workloads.spec import Cell
+
+    device = open_all()[slug]
+    cell = Cell("ceiling", "copy", slug, (("n", 1024), ("local_size", 32), ("items_per_thread", 4),
+                                           ("access", "strided"), ("vector_width", 4)))
+    if slug.startswith("warp"):
+        kernel = kernelsrc.warp_module("ceiling/ceiling_warp.py").ceiling_copy
+        report = device.kernel_report(device.build(kernel, block_dim=32))
+    elif slug.startswith("opencl"):
+        report = device.kernel_report(device.build("ceiling/ceiling.cl", defines(cell)), "ceiling_copy")
+    else:
+        report = device.kernel_report(device.build("ceiling/ceiling.comp", {**defines(cell), "KERNEL_COPY": 1}))
+    assert report["kernel"]

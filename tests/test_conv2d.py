@@ -1,5 +1,6 @@
-"""conv2d: every variant on every available device against the float64 NumPy reference (clamp to
-edge, correlation), interior and border band checked apart; integer data must be exact."""
+"""conv2d: host-memory strategies on every kernel variant, the reference, the masks and the check
+(clamping and mask-flip bugs fail, integer data exact). Every variant on every device against the
+reference is tests/test_correctness.py."""
 
 from __future__ import annotations
 
@@ -12,47 +13,19 @@ from conftest import open_all
 from gpgpu import backends
 from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import get
-from gpgpu.workloads.conv2d import MASKS, correlate_reference, make_mask, split_errors, tolerance
+from gpgpu.workloads.conv2d import correlate_reference, make_mask, split_errors, tolerance
 from gpgpu.workloads.spec import Cell
 
 CONV = get("conv2d")
 SEED = secrets.randbits(32)
 QUICK = MeasureConfig(warmup=0, min_samples=2, max_samples=3, budget_s=0.01, end_to_end_budget_s=0.0)
 KERNEL_VARIANTS = ["direct", "local-tile", "image"]
-# (mask_memory, group) pairs rotated over mask x data, so each mask side sees every mode
-LAUNCHES = [("constant", "16x16"), ("global", "8x8"), ("compile-time", "16x8")]
 HOST_MEMORY = ("pinned", "mapped", "zero-copy", "svm")
 
 
 def params(mask: str, data: str, mask_memory: str | None, group: str | None, host_memory: str = "copy") -> dict:
     return {"size": 64, "mask": mask, "data": data, "host_memory": host_memory, "group": group,
             "mask_memory": mask_memory}
-
-
-def launch_grid() -> list[tuple[str, str, str, str]]:
-    """(mask, data, mask_memory, group): every mask x data once with a rotating launch, plus
-    random5 on every mask_memory (the rotation alone leaves the 5 x 5 side without one mode)."""
-    out = []
-    for m, mask in enumerate(MASKS):
-        for d, data in enumerate(("normal", "integer")):
-            out.append((mask, data, *LAUNCHES[(m + d) % len(LAUNCHES)]))
-    extra = [("random5", "normal", mode, group) for mode, group in LAUNCHES]
-    return out + [e for e in extra if e not in out]
-
-
-def cases():
-    for slug in open_all():
-        backend = slug.split(":")[0]
-        for variant in CONV.backend_variants(backend):
-            if CONV.variant(variant).baseline:
-                for mask in MASKS:
-                    for data in ("normal", "integer"):
-                        yield pytest.param(slug, variant, params(mask, data, None, None),
-                                           id=f"{slug}-{variant}-{mask}-{data}")
-                continue
-            for mask, data, mode, group in launch_grid():
-                yield pytest.param(slug, variant, params(mask, data, mode, group),
-                                   id=f"{slug}-{variant}-{mask}-{data}-{mode}-{group}")
 
 
 def host_memory_cases():
@@ -80,12 +53,6 @@ def assert_verified(record: dict, p: dict) -> None:
     assert record["check"]["ok"] and record["check_after"]["ok"]
     if p["data"] == "integer":
         assert record["check"]["max_abs_err"] == 0 and record["check_after"]["max_abs_err"] == 0
-
-
-@pytest.mark.parametrize("slug, variant, p", list(cases()))
-def test_conv2d_matches_numpy(slug, variant, p):
-    # 64^2 with groups up to 16 x 16 fits every device: nothing here may skip
-    assert_verified(run_cell(slug, variant, p), p)
 
 
 @pytest.mark.parametrize("slug, variant, p", list(host_memory_cases()))
@@ -201,7 +168,7 @@ def test_traffic_is_compulsory_with_2k2_flops():
 
 
 def test_variant_by_mask_pivot_keeps_the_best_group():
-    from gpgpu.readout.tables import conv2d_pivot_tables
+    from gpgpu.readout.tables import declared_pivot_tables
 
     def cell(variant, mask, gbps, group):
         return {"workload": "conv2d", "variant": variant, "device": "opencl:x:y", "status": "verified",
@@ -210,7 +177,7 @@ def test_variant_by_mask_pivot_keeps_the_best_group():
 
     run = {"devices": {}, "cells": [cell("direct", "box3", 2.0, "16x16"), cell("direct", "box3", 3.0, "32x8"),
                                     cell("local-tile", "random5", 4.0, "16x16")]}
-    text = conv2d_pivot_tables(run)
+    text = "\n".join(declared_pivot_tables(run))  # conv2d declares its table pivot: mask
     assert "opencl:x:y: conv2d GB/s" in text and "mask=box3" in text and "mask=random5" in text
     direct = next(line for line in text.splitlines() if line.startswith("direct"))
     assert direct.split()[1:] == ["3"]  # the faster group wins; direct has no random5 cell

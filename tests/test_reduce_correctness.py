@@ -1,5 +1,6 @@
-"""Every reduce variant on every available device against the float64 NumPy reference, with
-fresh random inputs each session (the seed is printed on failure)."""
+"""reduce beyond the generated correctness matrix (tests/test_correctness.py): every kernel
+variant verifies somewhere, host-memory strategies verify or skip with a reason, and the two-pass
+tree is deterministic."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ import secrets
 
 import numpy as np
 import pytest
-from conftest import open_all
 
 from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import get
@@ -31,17 +31,6 @@ SHAPES = {
 }
 
 
-def cases():
-    for slug in open_all():
-        backend = slug.split(":")[0]
-        for variant in REDUCE.backend_variants(backend):
-            for shape in SHAPES[variant]:
-                for op in ("sum", "min", "max", "dot"):
-                    for data in ("normal", "integer"):
-                        yield pytest.param(slug, variant, {"n": 2**14, "op": op, "data": data, **shape},
-                                           id=f"{slug}-{variant}-{op}-{data}-" + "-".join(map(str, shape.values())))
-
-
 def run_cell(devices, slug, variant, params, host_memory="copy"):
     full = {"host_memory": host_memory, **params}
     names = REDUCE.variant_axes(variant)
@@ -51,17 +40,6 @@ def run_cell(devices, slug, variant, params, host_memory="copy"):
     inputs = REDUCE.make_inputs(cell.p, np.random.default_rng(SEED))
     ref = REDUCE.reference(cell.p, inputs)
     return measure(cell, REDUCE, devices[slug], inputs, ref, QUICK)
-
-
-@pytest.mark.parametrize("slug, variant, params", list(cases()))
-def test_reduce_matches_numpy(devices, slug, variant, params):
-    record = run_cell(devices, slug, variant, params)
-    assert record["status"] in ("verified", "skipped"), f"seed {SEED}: {record['reason']}"
-    if record["status"] == "skipped":
-        assert record["reason"], "a skip must carry its reason"
-    else:
-        assert record["check"]["ok"] and record["check_after"]["ok"]
-        assert record["stats"]["n"] >= 1 and record["stats"]["median"] > 0
 
 
 def test_every_kernel_variant_verifies_somewhere_per_kernel_backend(devices):

@@ -1,8 +1,9 @@
-"""The small interface every backend module implements, and what it says about a device.
+"""What every backend module shares: the description of a device (DeviceInfo) and a small base
+class. The contract a workload may rely on is written down in gpgpu/backends/contract.py.
 
 A backend module (gpgpu/backends/<name>.py) provides:
     availability() -> str | None     None when usable, else the reason (missing extra, no driver...)
-    open_devices(config) -> list[Device]
+    open_devices() -> list[Device]
 It knows nothing about workloads: it builds kernels, allocates buffers per host-memory strategy,
 times one launch with its device timer and synchronizes.
 """
@@ -73,12 +74,10 @@ class DeviceInfo:
 
 
 class Device:
-    """One device of one backend: builds kernels, times launches, synchronizes."""
+    """One device of one backend: times launches and synchronizes; kernel backends also build
+    kernels and own buffers (contract.KernelDevice)."""
 
     info: DeviceInfo
-
-    def build(self, kernel: str, defines: dict[str, object]) -> Any:
-        raise NotImplementedError
 
     def time(self, run: Callable[[], Any]) -> float:
         """Seconds one call of `run` took by this device's timer (`info.timer`)."""

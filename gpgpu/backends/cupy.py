@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from gpgpu.backends.base import Device, DeviceInfo
-from gpgpu.backends.numpy import BASELINE_ONLY
+from gpgpu.backends.host import BASELINE_ONLY
 
 TIMER = "cuda-event"
 
@@ -21,7 +21,7 @@ def availability() -> str | None:
     return None
 
 
-def open_devices(config: dict | None = None) -> list["CupyDevice"]:
+def open_devices() -> list["CupyDevice"]:
     import cupy
 
     return [CupyDevice(cupy, i) for i in range(cupy.cuda.runtime.getDeviceCount())]

@@ -33,6 +33,7 @@ MIB = 2**20
 EGL_HINT = "install libegl1 and libgl1-mesa-dri"
 TIMER_QUERY, TIMER_WALL = "gl-time-elapsed", "wall+glFinish"
 CALIBRATION_TARGET_S = 0.010
+PERSISTENT_MAPPING = "persistent-mapping"  # buffer.extra of a buffer mapped for good
 
 # GL enums moderngl does not export.
 GL_NO_ERROR = 0
@@ -99,7 +100,7 @@ def availability() -> str | None:
     return f"OpenGL {version} found; compute shaders need OpenGL 4.3 ({first})"
 
 
-def open_devices(config: dict | None = None) -> list["GLSLDevice"]:
+def open_devices() -> list["GLSLDevice"]:
     """The default EGL device as one GLSL device (one standalone context)."""
     ctx = _moderngl().create_standalone_context(require=430, backend="egl")
     return [GLSLDevice(ctx)]
@@ -372,10 +373,10 @@ class GLSLDevice(Device):
         return GLSLProgram(shader, self, path, options, self.gl.program_local_size(shader.glo),
                            shared_bytes, name=f"{kernel}:{entry}" if entry else kernel)
 
-    def kernel_report(self, program: GLSLProgram) -> dict[str, Any]:
+    def kernel_report(self, program: GLSLProgram, name: str | None = None) -> dict[str, Any]:
         """What is known about one compiled shader against the GL_MAX_COMPUTE_* limits."""
         return {
-            "kernel": program.name,
+            "kernel": name or program.name,
             "declared_local_size": list(program.local_size),
             "shared_bytes": program.shared_bytes,
             "max_work_group_invocations": self.info.max_work_group_size,
@@ -439,6 +440,13 @@ class GLSLDevice(Device):
     def download(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype=dtype)
         self.barrier()
+        if getattr(buffer, "extra", None) == PERSISTENT_MAPPING:
+            # mapped for writing for good: GL cannot map it again to read, so copy it out first
+            staged = self.ctx.buffer(reserve=max(out.nbytes, 4))
+            self.ctx.copy_buffer(staged, buffer, size=out.nbytes)
+            staged.read_into(out, size=out.nbytes)
+            staged.release()
+            return out
         buffer.read_into(out, size=out.nbytes)
         return out
 
@@ -458,6 +466,7 @@ class GLSLDevice(Device):
         pointer = gl.glMapBufferRange(GL_COPY_WRITE_BUFFER, 0, nbytes, flags)
         gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         buffer = self.ctx.external_buffer(glo.value, nbytes)
+        buffer.extra = PERSISTENT_MAPPING
         self.check_error("glBufferStorage / glMapBufferRange of a mapped input")
         if not pointer:
             raise GpgpuError("glMapBufferRange returned NULL for a persistent mapping")

@@ -6,7 +6,7 @@ import os
 
 from gpgpu.backends import missing_extra
 from gpgpu.backends.base import Device, DeviceInfo, host_llc_bytes, wall_time
-from gpgpu.backends.numpy import BASELINE_ONLY, cpu_name
+from gpgpu.backends.host import BASELINE_ONLY, cpu_name
 
 TIMER = "wall+block_until_ready"
 
@@ -31,7 +31,7 @@ def availability() -> str | None:
     return None
 
 
-def open_devices(config: dict | None = None) -> list["JaxDevice"]:
+def open_devices() -> list["JaxDevice"]:
     jax = _jax()
     devices = {}
     for platform_name in ("cpu", "gpu"):

@@ -20,7 +20,7 @@ from gpgpu.backends.base import (
     slugify,
     source_hash,
 )
-from gpgpu.errors import KernelBuildError
+from gpgpu.errors import KernelBuildError, Skip
 
 TIMER = "opencl-profiling-event"
 
@@ -45,7 +45,7 @@ def availability() -> str | None:
     return None
 
 
-def open_devices(config: dict | None = None) -> list["OpenCLDevice"]:
+def open_devices() -> list["OpenCLDevice"]:
     cl = _cl()
     seen: set[tuple] = set()
     devices = []
@@ -235,6 +235,9 @@ class OpenCLDevice(Device):
 
     # ---- buffers per host-memory strategy --------------------------------------------------
     def input_buffer(self, host: np.ndarray, strategy: str) -> "HostInput":
+        reason = self.info.host_memory.get(strategy, f"unknown host-memory strategy {strategy!r}")
+        if reason:
+            raise Skip(f"host_memory={strategy}: {reason}")
         return HostInput(self, host, strategy)
 
     def empty(self, shape, dtype) -> Any:

@@ -18,7 +18,7 @@ import numpy as np
 
 from gpgpu.backends import missing_extra
 from gpgpu.backends.base import Device, DeviceInfo, host_llc_bytes, wall_time
-from gpgpu.errors import KernelBuildError
+from gpgpu.errors import KernelBuildError, Skip
 
 CUDA_TIMER = "warp-cuda-event"
 CPU_TIMER = "wall+sync"
@@ -97,7 +97,7 @@ def availability() -> str | None:
     return None
 
 
-def open_devices(config: dict | None = None) -> list["WarpDevice"]:
+def open_devices() -> list["WarpDevice"]:
     """The CPU device and every CUDA device Warp sees, in Warp's order."""
     wp = _wp()
     return [WarpDevice(dev) for dev in wp.get_devices() if dev.is_cpu or dev.is_cuda]
@@ -195,6 +195,12 @@ class WarpDevice(Device):
         self._loaded.add(key)
         return kernel
 
+    def kernel_report(self, kernel: Any, name: str | None = None) -> dict[str, Any]:
+        """Warp reports no per-kernel resources: the kernel's key and the block_dims it was
+        loaded with on this device."""
+        dims = sorted(b for module, b in self._loaded if module == kernel.module.name)
+        return {"kernel": name or kernel.key, "module": kernel.module.name, "block_dims": dims}
+
     def launch(self, kernel: Any, dim: int | Sequence[int], inputs: Sequence[Any],
                block_dim: int, tiled: bool = False) -> Any:
         """Build if needed, then record one launch; the returned command's .launch() replays it
@@ -268,7 +274,7 @@ class WarpInput:
         self.host = np.ascontiguousarray(host)
         reason = device.info.host_memory.get(strategy, f"unknown host-memory strategy {strategy!r}")
         if reason:
-            raise ValueError(f"host_memory={strategy}: {reason}")
+            raise Skip(f"host_memory={strategy}: {reason}")
         dtype = wp.dtype_from_numpy(self.host.dtype)
         if strategy == "zero-copy":
             # CPU kernels read the NumPy array itself: nothing to move, ever.

@@ -59,7 +59,7 @@ def main(args, argv: list[str], out: TextIO,
     """Run the verification matrix; 0 when every cell verified or was skipped with a reason."""
     seed = args.seed if args.seed is not None else fresh_seed()
     matrix = matrix_mod.load(matrix_mod.preset("quick" if args.quick else "verify"))
-    for name in workloads.WORKLOADS:  # a workload the preset does not name yet: every variant, axis defaults
+    for name in workloads.names():  # a workload the preset does not name yet: every variant, axis defaults
         matrix.sweeps.setdefault(name, [{}])
     selection = matrix_mod.Selection(workloads=args.workload, variants=args.variant,
                                      backends=args.backend, devices=args.device,

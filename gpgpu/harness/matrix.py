@@ -75,7 +75,7 @@ def load(path: str | Path) -> Matrix:
         if key == "measure":
             _check_keys(path, "[measure]", value, MEASURE_KEYS)
             matrix.measure = dict(value)
-        elif key in workloads.WORKLOADS:
+        elif key in workloads.names():
             sweeps = value if isinstance(value, list) else [value]
             for i, sweep in enumerate(sweeps, 1):
                 where = f"[[{key}]] #{i}"
@@ -83,7 +83,7 @@ def load(path: str | Path) -> Matrix:
             matrix.sweeps[key] = [dict(s) for s in sweeps]
         else:
             raise GpgpuError(f"matrix file {path}: unknown table [{key}]; valid: measure, "
-                             + ", ".join(workloads.WORKLOADS))
+                             + ", ".join(workloads.names()))
     return matrix
 
 
@@ -117,7 +117,7 @@ class Selection:
     def validate(self, matrix: Matrix, device_slugs: list[str]) -> None:
         for name in self.workloads:
             workloads.get(name)  # raises naming the valid ones
-        chosen = self.workloads or list(matrix.sweeps) or list(workloads.WORKLOADS)
+        chosen = self.workloads or list(matrix.sweeps) or list(workloads.names())
         specs = [workloads.get(w) for w in chosen]
         all_variants = sorted({v for s in specs for v in s.variants})
         for v in self.variants:

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from gpgpu.backends.numpy import cpu_name
+from gpgpu.backends.host import cpu_name
 
 PACKAGES = ("gpgpu-bench", "numpy", "pyopencl", "pocl-binary-distribution", "warp-lang", "moderngl",
             "glcontext", "jax", "jaxlib", "cupy", "cupy-cuda12x", "cupy-cuda13x", "pytest-benchmark")

@@ -164,7 +164,7 @@ def _start_run(results: Results, options: RunOptions, matrix: Matrix, selection:
     prov = provenance.collect(argv)
     prov["backends"] = {name: entry["reason"] for name, entry in found.items()}
     # what the code meant by each workload: the readout of this run must not depend on later code
-    prov["specs"] = {name: workloads.get(name).summary() for name in (*workloads.WORKLOADS, workloads.CEILING)}
+    prov["specs"] = {name: workloads.get(name).summary() for name in (*workloads.names(), workloads.CEILING)}
     stored = {**matrix.as_dict(), "measure": options.measure, "selection": selection.as_dict(),
               "ceilings": options.ceilings, "plan": planned.as_dict()}
     return results.start_run(prov["command"], options.seed, stored, prov)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from gpgpu import backends, workloads
+from gpgpu import backends, plugins, workloads
 from gpgpu.backends import kernelsrc
 from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads.spec import Cell
@@ -19,6 +19,7 @@ from gpgpu.workloads.spec import Cell
 def discover_main(conn) -> None:
     """Child process: every backend's availability and device descriptions, then exit."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    plugins.load()
     found: dict[str, Any] = {}
     for name in backends.BACKENDS:
         reason = backends.availability(name)
@@ -47,6 +48,7 @@ def open_device(slug: str):
 def worker_main(slug: str, options: dict[str, Any], conn) -> None:
     """Child process: open one device, then measure each cell the parent sends until None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    plugins.load()
     kernelsrc.set_root(options.get("kernel_dir"))
     try:
         device = open_device(slug)

@@ -32,7 +32,7 @@ def summary(run: dict[str, Any], workload: str) -> dict[str, Any]:
 def workload_order(run: dict[str, Any]) -> list[str]:
     """Workloads in the order the run's code declared them (its stored specs), then today's."""
     stored = list(((run.get("provenance") or {}).get("specs") or {}))
-    return [w for w in stored if w != workloads.CEILING] + [w for w in workloads.WORKLOADS if w not in stored]
+    return [w for w in stored if w != workloads.CEILING] + [w for w in workloads.names() if w not in stored]
 
 
 def axis_kind(run: dict[str, Any], workload: str, axis: str) -> str | None:

@@ -156,14 +156,17 @@ class Workload:
     IMPLEMENTATIONS = {variant: setup} and UNSUPPORTED = {variant: reason}."""
 
     def __init__(self, name: str, description: str, axes: list[Axis], problem_axes: tuple[str, ...],
-                 variants: list[Variant], input_axes: tuple[str, ...], readout: Readout | None = None):
+                 variants: list[Variant], input_axes: tuple[str, ...], readout: Readout | None = None,
+                 order: int = 100):
         self.name = name
+        self.order = order  # place in tables and runs (lower first)
         self.description = description
         self.axes = {a.name: a for a in axes}
         self.problem_axes = problem_axes  # swept by every variant
         self.variants = {v.name: v for v in variants}
         self.input_axes = input_axes  # the axes the inputs depend on (inputs are shared by cells)
         self.readout = readout or Readout()
+        self.package: str | None = None  # where <backend>.py modules live; default: the spec's module
         for axis in (*problem_axes, *input_axes, *(a for v in variants for a in v.axes), *self.readout.pivots):
             if axis not in self.axes:
                 raise ValueError(f"workload {name}: axis {axis!r} is used but not declared")
@@ -208,11 +211,13 @@ class Workload:
         return self.problem_axes + self.variant(variant).axes
 
     def implementations(self, backend: str) -> ModuleType | None:
-        """The backend's implementation module, or None when this workload has none for it."""
+        """The backend's implementation module (<this spec's package>.<backend>), or None when
+        this workload has none for it."""
+        package = type(self).__module__ if self.package is None else self.package
         try:
-            return importlib.import_module(f"gpgpu.workloads.{self.name}.{backend}")
+            return importlib.import_module(f"{package}.{backend}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"gpgpu.workloads.{self.name}.{backend}":
+            if exc.name == f"{package}.{backend}":
                 return None
             raise
 

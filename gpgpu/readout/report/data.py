@@ -433,6 +433,6 @@ def pictures(run: dict[str, Any]) -> list[tuple[str, Picture]]:
         by_workload[c["workload"]].append(c["params"])
     out: list[tuple[str, Picture]] = []
     for name in specs.workload_order(run):
-        if name in by_workload and name in workloads.WORKLOADS:
+        if name in by_workload and name in workloads.names():
             out.extend((name, picture) for picture in workloads.get(name).pictures(by_workload[name]))
     return out

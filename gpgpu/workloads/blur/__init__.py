@@ -252,4 +252,5 @@ WORKLOAD = Blur(
     variants=VARIANTS,
     input_axes=("size", "radius", "data", "input", "pixel"),
     readout=Readout(pivots=("radius", "weights", "pixel", "items_per_thread"), table_pivot="radius"),
+    order=30,
 )

@@ -184,4 +184,5 @@ WORKLOAD = Conv2d(
     variants=VARIANTS,
     input_axes=("size", "mask", "data"),
     readout=Readout(pivots=("mask", "mask_memory"), table_pivot="mask"),
+    order=40,
 )

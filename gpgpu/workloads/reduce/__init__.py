@@ -125,4 +125,5 @@ WORKLOAD = Reduce(
     variants=VARIANTS,
     input_axes=("n", "op", "data"),
     readout=Readout(pivots=("access", "finish", "vector_width"), contrast="access", contrast_where={"op": "sum"}),
+    order=10,
 )
