@@ -118,7 +118,7 @@ def test_oversize_local_size_is_skipped_with_the_limit(tmp_path):
 def test_interrupt_keeps_measured_cells_and_resume_finishes(tmp_path):
     db = tmp_path / "r.sqlite"
     args = [sys.executable, "-m", "gpgpu", "run", "--quick", "--no-ceilings", "--backend", "opencl",
-            "--variant", "coarsened", "--set", "n=2^12", "--db", str(db)]
+            "--variant", "coarsened", "--set", "n=2^12,2^13,2^14", "--db", str(db)]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while time.time() < deadline:
@@ -138,4 +138,5 @@ def test_interrupt_keeps_measured_cells_and_resume_finishes(tmp_path):
     final = load(parse_run_ref(str(db)))
     assert final["id"] == run["id"] and final["status"] == "complete"
     keys = [c["key"] for c in final["cells"]]
-    assert len(keys) == len(set(keys)) > kept
+    # no cell twice; more than were kept unless the interrupt landed after the last cell
+    assert len(keys) == len(set(keys)) >= kept

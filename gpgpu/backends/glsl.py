@@ -231,7 +231,7 @@ class GLSLDevice(Device):
         info, gl = self.ctx.info, self.gl
         vendor, renderer = info["GL_VENDOR"].strip(), info["GL_RENDERER"].strip()
         extensions = sorted(self.ctx.extensions)
-        kind = "cpu" if re.search(r"llvmpipe|softpipe|swrast", renderer, re.I) else "gpu"
+        kind = "cpu" if self._software_renderer() else "gpu"
         features = self._features(set(extensions))
         max_ssbo = gl.integer64(GL_MAX_SHADER_STORAGE_BLOCK_SIZE) or info.get(
             "GL_MAX_SHADER_STORAGE_BLOCK_SIZE")
@@ -272,11 +272,17 @@ class GLSLDevice(Device):
             width = self.gl.integer(GL_WARP_SIZE_NV)
         return {
             "subgroups": subgroups,
+            # Mesa's software rasterizers end every shader loop after 65535 iterations (a guard
+            # against hangs), so no invocation can wait on another group for long
+            "loop_limit": 65535 if self._software_renderer() else None,
             "float_atomics": "GL_NV_shader_atomic_float" in extensions,
             "buffer_storage": "GL_ARB_buffer_storage" in extensions,
             "images": True,
             "_subgroup_width": width,
         }
+
+    def _software_renderer(self) -> bool:
+        return bool(re.search(r"llvmpipe|softpipe|swrast", self.ctx.info["GL_RENDERER"], re.I))
 
     def _compute_units(self, kind: str, extensions: list[str]) -> int | None:
         if "GL_NV_shader_thread_group" in extensions:

@@ -10,8 +10,8 @@ from typing import Any, Callable
 
 from gpgpu import workloads
 from gpgpu.errors import GpgpuError
-from gpgpu.harness import provenance
 from gpgpu.harness import plan as plan_mod
+from gpgpu.harness import provenance
 from gpgpu.harness.matrix import Matrix, Selection, matches
 from gpgpu.harness.results import Results
 from gpgpu.workloads.spec import Cell

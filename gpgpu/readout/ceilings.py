@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+from gpgpu import workloads
+
 KINDS = ("read", "copy", "fma")
 
 
@@ -18,7 +20,7 @@ def device_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]
     """device slug -> kind -> best verified ceiling cell (rate, launch shape)."""
     best: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
     for cell in run["cells"]:
-        if cell["workload"] != "ceiling" or cell["status"] != "verified":
+        if cell["workload"] != workloads.CEILING or cell["status"] != "verified":
             continue
         rate = cell_rate(cell)
         kind = cell["variant"]

@@ -9,6 +9,7 @@ from typing import Any
 
 from gpgpu import workloads
 from gpgpu.errors import BadInput
+from gpgpu.workloads.axes import format_kind
 
 LAUNCH, MEMORY = "launch", "memory"
 
@@ -52,10 +53,8 @@ def readout(run: dict[str, Any], workload: str) -> dict[str, Any]:
 
 
 def format_value(kind: str | None, value: object) -> str:
-    """`2^20` for pow2 axes, the value itself otherwise."""
-    if kind == "pow2" and isinstance(value, int) and value > 0:
-        return f"2^{value.bit_length() - 1}"
-    return str(value)
+    """`2^20` for pow2 axes (and count axes at a power of two), the value itself otherwise."""
+    return format_kind(kind, value)
 
 
 def state(run: dict[str, Any], cell: dict[str, Any], axes: tuple[str, ...] | None = None,

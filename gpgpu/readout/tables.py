@@ -105,11 +105,12 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
 
 
 def ceilings_table(run: dict[str, Any]) -> str:
+    size_axes = specs.problem_axes(run, workloads.CEILING)  # the working set is its own column
     rows = []
     for slug, kinds in device_ceilings(run).items():
         for kind, c in sorted(kinds.items()):
             unit = "GFLOP/s" if kind == "fma" else "GB/s"
-            shape = " ".join(f"{k}={v}" for k, v in c["params"].items() if k != "n")
+            shape = " ".join(f"{k}={v}" for k, v in c["params"].items() if k not in size_axes)
             rows.append([slug, kind, f"{c['rate']:.4g} {unit}", shape,
                          _size(c["working_set_bytes"]) if kind != "fma" else ""])
     return render(["device", "ceiling", "rate", "best launch shape", "working set"], rows, wrap=(3,))

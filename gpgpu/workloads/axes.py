@@ -15,8 +15,9 @@ ROLES = ("problem", "data", "launch", "memory")
 class Axis:
     """One swept parameter.
 
-    kind: "int" (plain integers), "pow2" (integers written and shown as 2^k), "str" (a choice)
-    or "file" (a path to an existing file, or one of `choices`, e.g. "random").
+    kind: "int" (plain integers), "pow2" (integers written and shown as 2^k), "count" (any
+    integer, written either way and shown as 2^k when it is a power of two), "str" (a choice) or
+    "file" (a path to an existing file, or one of `choices`, e.g. "random").
     `choices` bounds a str axis; `minimum`/`maximum` bound an int axis; `default` is used when a
     matrix does not name the axis.
     `role` says what the axis is to the readout: "problem" (what is computed: sizes, ops),
@@ -87,7 +88,12 @@ def _parse_int(name: str, raw: object) -> int:
 
 
 def format_value(axis: Axis | None, value: object) -> str:
-    if axis is not None and axis.kind == "pow2" and isinstance(value, int) and value > 0:
+    return format_kind(axis.kind if axis is not None else None, value)
+
+
+def format_kind(kind: str | None, value: object) -> str:
+    """`2^20` for pow2 axes and for count axes at a power of two, the value itself otherwise."""
+    if isinstance(value, int) and value > 0 and (kind == "pow2" or (kind == "count" and not value & (value - 1))):
         return f"2^{value.bit_length() - 1}"
     return str(value)
 

@@ -9,6 +9,8 @@ from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
 from gpgpu.workloads.axes import Axis
 
+HOST_MEMORY = "host_memory"  # the harness's own axis: checked before setup, end-to-end timed
+
 # Work-group shapes, width x height, a 2-D `group` axis may take.
 GROUP_SHAPES = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32", "1x1", "8x1", "16x1",
                 "32x1", "64x1", "128x1")
@@ -17,7 +19,7 @@ GROUP_SHAPES = ("8x8", "16x16", "32x8", "64x4", "256x1", "16x8", "32x4", "32x32"
 def host_memory_axis() -> Axis:
     """The host-memory strategy of a workload's inputs; the harness skips a strategy the device
     lacks (with the device's reason) before setup runs."""
-    return Axis("host_memory", "str", ("copy",), choices=HOST_MEMORY_STRATEGIES, role="memory",
+    return Axis(HOST_MEMORY, "str", ("copy",), choices=HOST_MEMORY_STRATEGIES, role="memory",
                 help="how inputs reach the device: copy, pinned staging, mapped, zero-copy, SVM")
 
 
@@ -55,7 +57,7 @@ def grid_2d(width: int, height: int, gx: int, gy: int, items_x: int = 1, rows_y:
 
 def unavailable_host_memory(params: dict, host_memory: dict[str, str | None]) -> str | None:
     """The device's reason it lacks the cell's host-memory strategy (None: it has it)."""
-    strategy = params.get("host_memory")
+    strategy = params.get(HOST_MEMORY)
     if strategy is None:
         return None
     reason = host_memory.get(strategy, f"unknown host-memory strategy {strategy!r}")

@@ -13,6 +13,7 @@ from gpgpu import workloads
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
 from gpgpu.readout import specs
 from gpgpu.readout.ceilings import cell_rate, device_ceilings
+from gpgpu.workloads.common import HOST_MEMORY
 from gpgpu.workloads.spec import Picture
 
 MAX_SERIES = 6  # lines per occupancy panel: beyond that a plot stops being readable
@@ -304,10 +305,10 @@ def host_memory_rows(run: dict[str, Any]) -> list[HostMemoryRow]:
     """Kernel time beside end-to-end time (upload + kernel + download) for each strategy."""
     rows = []
     for c in measured(run):
-        if c.get("e2e_median_s") and c.get("median_s") and "host_memory" in c["params"]:
+        if c.get("e2e_median_s") and c.get("median_s") and HOST_MEMORY in c["params"]:
             rows.append(HostMemoryRow(c["device"], f"{c['workload']}/{c['variant']} "
-                                      f"{specs.state(run, c, drop=('host_memory',))}",
-                                      str(c["params"]["host_memory"]), c["median_s"], c["e2e_median_s"]))
+                                      f"{specs.state(run, c, drop=(HOST_MEMORY,))}",
+                                      str(c["params"][HOST_MEMORY]), c["median_s"], c["e2e_median_s"]))
     return sorted(rows, key=lambda r: (r.device, r.label, r.host_memory))
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from gpgpu.readout.report import data, plots
 from gpgpu.readout.report.document import Document, Figure, Section, Table, Text, slug
+from gpgpu.workloads.common import HOST_MEMORY
 
 MAX_ROOFLINE_ROWS = 20  # the plot has every cell; the table names the ones nearest their roof
 MAX_RATIO_ROWS = 60
@@ -208,7 +209,7 @@ def memory(run: dict[str, Any]) -> Section:
                           caption="host_memory strategies: kernel time and end-to-end time of each",
                           numeric=tuple(range(2, len(strategies) + 2))))
     if rows:
-        section.add(Table(["device", "host_memory", "cells", "median end-to-end / kernel", "worst"],
+        section.add(Table(["device", HOST_MEMORY, "cells", "median end-to-end / kernel", "worst"],
                           [[d, hm, n, f"{med:.3g}x", f"{worst:.3g}x"] for d, hm, n, med, worst
                            in data.host_memory_summary(rows)],
                           caption="end-to-end over kernel time, every cell with an end-to-end figure",
