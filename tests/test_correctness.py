@@ -73,7 +73,9 @@ def kernel_variant_groups() -> list[tuple[str, str, str]]:
 def test_every_kernel_variant_verifies_somewhere_on_each_device(workload, variant, slug):
     mine = [k for k, c in CELLS.items() if (c.workload, c.variant, c.device) == (workload, variant, slug)]
     statuses = {record(k)["status"] for k in mine}
-    reasons = sorted({record(k)["reason"] for k in mine if record(k)["status"] == "skipped"})
+    # host strategies a device lacks are skipped anywhere; what is left must be one reason
+    reasons = sorted({record(k)["reason"] for k in mine if record(k)["status"] == "skipped"
+                      and not record(k)["reason"].startswith("host_memory=")})
     # a variant the backend declares unexpressible skips everywhere, with one stated reason
     unsupported = getattr(workloads.get(workload).implementations(slug.split(":")[0]), "UNSUPPORTED", {})
     if variant in unsupported:
