@@ -56,7 +56,7 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
         conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
         return
     conn.send(("ready", device.info.as_dict()))
-    config = MeasureConfig.from_dict(options.get("measure", {}))
+    measure = options.get("measure", {})
     cache = InputCache(options["seed"])
     last_workload = None
     while True:
@@ -68,6 +68,8 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
         if cell.workload != last_workload:
             device.release_reused()  # the ceilings' gigabytes are not needed by the workloads
             last_workload = cell.workload
+        # a workload may impose its own stopping rule (the ceilings: every fraction rests on them)
+        config = MeasureConfig.from_dict({**measure, **workloads.get(cell.workload).measure})
         conn.send(("result", measure_one(cell, device, cache, config)))
     device.close()
 

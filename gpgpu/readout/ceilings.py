@@ -1,5 +1,15 @@
-"""Ceilings of a run, and each cell's fraction of the ceiling of its kind, computed when results
-are read (nothing here writes)."""
+"""Ceilings of a run, the roof over each cell, and each cell's fraction of it, computed when
+results are read (nothing here writes).
+
+A device's ceiling cells form, per kind, a bandwidth *curve*: the best verified rate at each
+working set measured (32 KiB up to the fixed working set, where the cache levels show). The
+*fixed* ceiling of a kind is the curve's point at its largest working set (fma has one size).
+A cell is judged against the roof at its own working set (its compulsory bytes): the curve's
+rate at the largest measured working set not above the cell's, an upper bound for a memory
+hierarchy whose bandwidth falls as the set grows (a cell smaller than every point takes the
+smallest). A cell above its roof by more than ABOVE_ROOF_SLACK is a measurement to doubt
+(`above_roof`), never silently shown as a fraction over 100%.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +19,8 @@ from typing import Any
 from gpgpu import workloads
 
 KINDS = ("read", "copy", "fma")
+ABOVE_ROOF_SLACK = 0.05  # a cell's median and the roof's are both noisy: 5% before a flag
+NOISY = 0.03  # a ceiling whose samples spread more than this is marked noisy
 
 
 def cell_rate(cell: dict[str, Any]) -> float | None:
@@ -16,23 +28,46 @@ def cell_rate(cell: dict[str, Any]) -> float | None:
     return cell.get("gflops") if cell.get("traffic_kind") == "fma" else cell.get("gbps")
 
 
-def device_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
-    """device slug -> kind -> best verified ceiling cell (rate, launch shape)."""
-    best: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
+def working_set(cell: dict[str, Any]) -> int:
+    """Bytes a cell keeps live: what its launch recorded (ceiling cells, whose passes re-stream
+    the set), else its compulsory traffic."""
+    recorded = ((cell.get("detail") or {}).get("launch_shape") or {}).get("working_set_bytes")
+    return int(recorded) if recorded else (cell.get("bytes_read") or 0) + (cell.get("bytes_written") or 0)
+
+
+def ceiling_curves(run: dict[str, Any]) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """device slug -> kind -> [point], sorted by working set; a point is the best verified
+    ceiling cell at that working set: rate, working_set_bytes, params, noise, samples, cached."""
+    best: dict[str, dict[str, dict[int, dict]]] = defaultdict(lambda: defaultdict(dict))
     for cell in run["cells"]:
         if cell["workload"] != workloads.CEILING or cell["status"] != "verified":
             continue
-        rate = cell_rate(cell)
-        kind = cell["variant"]
-        current = best[cell["device"]].get(kind)
+        rate, ws = cell_rate(cell), working_set(cell)
+        current = best[cell["device"]][cell["variant"]].get(ws)
         if rate and (current is None or rate > current["rate"]):
-            best[cell["device"]][kind] = {"rate": rate, "params": cell["params"],
-                                         "working_set_bytes": cell["bytes_read"]}
-    return dict(best)
+            best[cell["device"]][cell["variant"]][ws] = {
+                "rate": rate, "working_set_bytes": ws, "params": cell["params"],
+                "noise": cell.get("rel_noise"), "samples": cell.get("n_samples"),
+                "cached": (cell.get("detail") or {}).get("cached")}
+    return {slug: {kind: [points[ws] for ws in sorted(points)] for kind, points in kinds.items()}
+            for slug, kinds in best.items()}
+
+
+def device_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
+    """device slug -> kind -> the fixed ceiling (the curve's largest working set)."""
+    return {slug: {kind: points[-1] for kind, points in kinds.items()} for slug, kinds in ceiling_curves(run).items()}
+
+
+def roof_at(points: list[dict[str, Any]], ws: int) -> float | None:
+    """The curve's rate at the largest working set not above `ws` (the smallest if all are)."""
+    if not points:
+        return None
+    below = [p for p in points if p["working_set_bytes"] <= ws]
+    return (below[-1] if below else points[0])["rate"]
 
 
 def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
-    """hardware key -> kind -> the best ceiling over every backend driving that hardware."""
+    """hardware key -> kind -> the best fixed ceiling over every backend driving that hardware."""
     per_device = device_ceilings(run)
     best: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
     for slug, kinds in per_device.items():
@@ -45,15 +80,26 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
 
 
 def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
-    """The run's cells with `ceiling_fraction` (own backend) and `best_fraction` (device-wide)."""
-    own, wide = device_ceilings(run), hardware_ceilings(run)
+    """The run's cells with `roof` (own backend's, at the cell's working set), `ceiling_fraction`
+    (rate over that roof), `best_fraction` (over the best roof any backend of the same hardware
+    reached at that working set) and `above_roof` (a measurement to doubt)."""
+    curves = ceiling_curves(run)
+    by_hardware: dict[str, list[str]] = defaultdict(list)
+    for slug in curves:
+        by_hardware[run["devices"].get(slug, {}).get("hardware", slug)].append(slug)
     out = []
     for cell in run["cells"]:
         rate, kind = cell_rate(cell), cell.get("traffic_kind")
+        ws = working_set(cell)
         hardware = run["devices"].get(cell["device"], {}).get("hardware", cell["device"])
-        own_c = own.get(cell["device"], {}).get(kind)
-        wide_c = wide.get(hardware, {}).get(kind)
+        own = roof_at(curves.get(cell["device"], {}).get(kind, []), ws)
+        wide = max((r for r in (roof_at(curves[s].get(kind, []), ws) for s in by_hardware.get(hardware, ())) if r),
+                   default=None)
+        roof = own or wide
         out.append({**cell,
-                    "ceiling_fraction": rate / own_c["rate"] if rate and own_c else None,
-                    "best_fraction": rate / wide_c["rate"] if rate and wide_c else None})
+                    "roof": own,
+                    "ceiling_fraction": rate / own if rate and own else None,
+                    "best_fraction": rate / wide if rate and wide else None,
+                    "above_roof": bool(rate and roof and cell["workload"] != workloads.CEILING
+                                       and rate > roof * (1 + ABOVE_ROOF_SLACK))})
     return out

@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 from gpgpu import workloads
 from gpgpu.readout import specs
-from gpgpu.readout.ceilings import cell_rate, device_ceilings, with_fractions
+from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, with_fractions
 
 WRAP_MIN = 24  # narrowest a folding column gets
 PIPE_WIDTH = 10_000  # not on a terminal: one line per row, whatever its length (greppable logs)
@@ -96,6 +96,8 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
             continue
         rate = cell_rate(c)
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
+        if c.get("above_roof"):
+            status += f" (above its roof of {c['roof']:.3g}: doubt this figure)"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
                      _ms(c.get("median_s")), f"{rate:.3g} {_unit(c)}" if rate else "",
                      _pct(c.get("ceiling_fraction")), _pct(c.get("best_fraction")),
@@ -105,15 +107,36 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
 
 
 def ceilings_table(run: dict[str, Any]) -> str:
+    """Each device's ceilings: the fixed one of each kind (the best launch shape at the largest
+    working set, with its noise and where it came from), then its bandwidth curve."""
     size_axes = specs.problem_axes(run, workloads.CEILING)  # the working set is its own column
     rows = []
-    for slug, kinds in device_ceilings(run).items():
-        for kind, c in sorted(kinds.items()):
+    for slug, kinds in ceiling_curves(run).items():
+        for kind, points in sorted(kinds.items()):
+            fixed = points[-1]
             unit = "GFLOP/s" if kind == "fma" else "GB/s"
-            shape = " ".join(f"{k}={v}" for k, v in c["params"].items() if k not in size_axes)
-            rows.append([slug, kind, f"{c['rate']:.4g} {unit}", shape,
-                         _size(c["working_set_bytes"]) if kind != "fma" else ""])
-    return render(["device", "ceiling", "rate", "best launch shape", "working set"], rows, wrap=(3,))
+            shape = " ".join(f"{k}={v}" for k, v in fixed["params"].items() if k not in size_axes)
+            curve = "  ".join(f"{_size(p['working_set_bytes'])}: {p['rate']:.3g}" for p in points[:-1])
+            rows.append([slug, kind, f"{fixed['rate']:.4g} {unit}", _noise(fixed), shape,
+                         _size(fixed["working_set_bytes"]) if kind != "fma" else "", curve, _origin(fixed)])
+    return render(["device", "ceiling", "rate", "noise", "best launch shape", "working set",
+                   "smaller working sets (GB/s)", "measured"], rows, wrap=(4, 6))
+
+
+def _noise(point: dict[str, Any]) -> str:
+    noise = point.get("noise")
+    if noise is None:
+        return ""
+    return f"{noise:.1%}" + (" noisy" if noise > NOISY else "")
+
+
+def _origin(point: dict[str, Any]) -> str:
+    cached = point.get("cached")
+    if not cached:
+        return "this run"
+    hours = cached.get("age_s", 0) / 3600
+    age = f"{hours:.1f} h" if hours < 48 else f"{hours / 24:.1f} days"
+    return f"cached, {age} old"
 
 
 def summary_line(run: dict[str, Any]) -> str:

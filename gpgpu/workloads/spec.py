@@ -167,6 +167,7 @@ class Workload:
         self.input_axes = input_axes  # the axes the inputs depend on (inputs are shared by cells)
         self.readout = readout or Readout()
         self.package: str | None = None  # where <backend>.py modules live; default: the spec's module
+        self.measure: dict[str, Any] = {}  # stopping-rule overrides for this workload's cells
         for axis in (*problem_axes, *input_axes, *(a for v in variants for a in v.axes), *self.readout.pivots):
             if axis not in self.axes:
                 raise ValueError(f"workload {name}: axis {axis!r} is used but not declared")

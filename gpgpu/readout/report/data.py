@@ -12,7 +12,7 @@ from typing import Any
 from gpgpu import workloads
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
 from gpgpu.readout import specs
-from gpgpu.readout.ceilings import cell_rate, device_ceilings
+from gpgpu.readout.ceilings import cell_rate, ceiling_curves, device_ceilings, roof_at, with_fractions, working_set
 from gpgpu.workloads.common import HOST_MEMORY
 from gpgpu.workloads.spec import Picture
 
@@ -81,11 +81,16 @@ class Roofs:
     read: float | None = None
     copy: float | None = None
     fma: float | None = None
+    curve: dict[str, list[tuple[int, float]]] = field(default_factory=dict)  # kind -> (working set, GB/s)
 
-    def attainable(self, at_intensity: float, kind: str | None) -> float | None:
+    def attainable(self, at_intensity: float, kind: str | None, working_set: int | None = None) -> float | None:
         """min(intensity x bandwidth, fma): the roof over a cell, with the bandwidth of its kind
-        (read-only cells under `read`, read+write under `copy`)."""
+        (read-only cells under `read`, read+write under `copy`) at its working set where the
+        bandwidth curve knows it, else the fixed ceiling."""
         bandwidth = self.copy if kind == "copy" else self.read
+        points = self.curve.get("copy" if kind == "copy" else "read") or []
+        if working_set is not None and points:
+            bandwidth = roof_at([{"working_set_bytes": ws, "rate": r} for ws, r in points], working_set)
         bounds = [b for b in (bandwidth * at_intensity if bandwidth else None, self.fma) if b]
         return min(bounds) if bounds else None
 
@@ -120,8 +125,10 @@ def rooflines(run: dict[str, Any]) -> list[Roofline]:
     for slug in sorted(run["devices"]):
         hw = hardware_of(run, slug)
         by_hw.setdefault(hw, Roofline(hw, [])).devices.append(slug)
+    curves = ceiling_curves(run)
     for slug, kinds in sorted(device_ceilings(run).items()):
-        roof = Roofs(slug.split(":", 1)[0], slug, *(kinds.get(k, {}).get("rate") for k in ("read", "copy", "fma")))
+        roof = Roofs(slug.split(":", 1)[0], slug, *(kinds.get(k, {}).get("rate") for k in ("read", "copy", "fma")),
+                     curve={k: [(p["working_set_bytes"], p["rate"]) for p in pts] for k, pts in curves[slug].items()})
         by_hw.setdefault(hardware_of(run, slug), Roofline(hardware_of(run, slug), [slug])).roofs.append(roof)
     for cell in measured(run):
         line = by_hw.setdefault(hardware_of(run, cell["device"]),
@@ -143,7 +150,8 @@ def _point(run: dict[str, Any], cell: dict[str, Any], roofs: list[Roofs]) -> Roo
     own = next((r for r in roofs if r.device == cell["device"]), None)
     return RooflinePoint(cell["backend"], cell["device"], cell["workload"], cell["variant"],
                          f"{cell['workload']}/{cell['variant']} {specs.state(run, cell)}", at, gflops,
-                         cell.get("traffic_kind"), own.attainable(at, cell.get("traffic_kind")) if own else None)
+                         cell.get("traffic_kind"),
+                         own.attainable(at, cell.get("traffic_kind"), working_set(cell)) if own else None)
 
 
 # ---- occupancy curves -------------------------------------------------------------------------
@@ -330,6 +338,11 @@ def host_memory_summary(rows: list[HostMemoryRow]) -> list[tuple[str, str, int, 
     for r in rows:
         groups[(r.device, r.host_memory)].append(r.end_to_end_s / r.kernel_s)
     return [(device, hm, len(v), statistics.median(v), max(v)) for (device, hm), v in sorted(groups.items())]
+
+
+def above_roof(run: dict[str, Any]) -> list[dict[str, Any]]:
+    """Verified cells faster than their roof at their working set: measurements to doubt."""
+    return [c for c in with_fractions(run) if c.get("above_roof") and c["status"] == "verified"]
 
 
 # ---- correctness ------------------------------------------------------------------------------

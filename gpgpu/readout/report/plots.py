@@ -60,6 +60,7 @@ def roofline_png(line: Roofline) -> bytes:
                         f"({getattr(roof, kind):.3g} GB/s" + (f", fma {roof.fma:.3g} GFLOP/s)" if roof.fma else ")"))
         if roof.fma and not (roof.read or roof.copy):
             ax.axhline(roof.fma, color=colour, ls=":", lw=1.4, label=f"{roof.backend} fma roof {roof.fma:.3g} GFLOP/s")
+        _cache_roofs(ax, roof, xs, colour)
     for (backend, workload), group in _by_backend_workload(line).items():
         ax.scatter([p.intensity for p in group], [p.gflops for p in group], s=28, alpha=0.8,
                    color=backend_colour(backend), marker=_marker(line, workload),
@@ -73,6 +74,24 @@ def roofline_png(line: Roofline) -> bytes:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: the cells stay visible
     return _png(fig)
+
+
+def _cache_roofs(ax, roof, xs, colour: str) -> None:
+    """The read bandwidth at the smaller working sets of the curve (cache levels), dotted and
+    thinner, labelled by working set: the cache-aware roofline."""
+    points = roof.curve.get("read") or []
+    for ws, rate in points[:-1]:
+        ys = [min(rate * x, roof.fma) if roof.fma else rate * x for x in xs]
+        ax.plot(xs, ys, ":", color=colour, lw=0.8, alpha=0.7)
+        ax.annotate(f"{_bytes(ws)}", (xs[0], ys[0]), fontsize=6, color=colour, alpha=0.8,
+                    xytext=(2, 1), textcoords="offset points")
+
+
+def _bytes(nbytes: int) -> str:
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:g} {unit}"
+    return f"{nbytes} B"
 
 
 def _plain_log_ticks(ax) -> None:

@@ -74,9 +74,17 @@ def rooflines(run: dict[str, Any], names: _Names) -> Section:
     section = Section("Rooflines").add(Text(
         "Per physical device: every verified cell at its arithmetic intensity (flops over bytes read + "
         "written) and achieved GFLOP/s, under the roofs measured in this run by each backend on that device: "
-        "min(intensity x bandwidth, fma), solid for the read ceiling, dashed for copy. Colour is the backend. "
-        "Ceilings are measured at a working set of at least 4x the last-level cache, so a cell whose working set "
-        "fits in cache can sit above them; baselines (numpy, jax, ...) have no ceilings of their own."))
+        "min(intensity x bandwidth, fma), solid for the read ceiling, dashed for copy, dotted for the read "
+        "bandwidth at smaller working sets (the cache levels, labelled by working set). Colour is the backend. "
+        "Each cell is judged against the roof at its own working set; baselines (numpy, jax, ...) have no "
+        "ceilings of their own and are judged against the best roof of their hardware."))
+    doubtful = data.above_roof(run)
+    if doubtful:
+        section.add(Table(["device", "cell", "rate", "roof at its working set"],
+                          [[c["device"], f"{c['workload']}/{c['variant']}", num(c.get("gbps") or c.get("gflops")),
+                            num(c["roof"])] for c in doubtful],
+                          caption="cells above their roof: measurements to doubt (a timer, a traffic model or a "
+                                  "ceiling is wrong for them)", numeric=(2, 3)))
     lines = [line for line in data.rooflines(run) if line.points or line.roofs]
     if not lines:
         return section.add(Text(f"{NO_VERIFIED} and no ceilings: nothing to place.", note=True))

@@ -1,10 +1,18 @@
 """`ceiling`: the measured peaks every cell is judged against, taken per device in the same run.
 
-read: a read-only float4 stream with several accumulators; copy: a float4 read + write stream
-(bytes counted both ways); fma: independent fused multiply-add chains in registers. Each is the
-best over a small sweep of its own launch shapes, at a fixed working set of max(256 MiB,
-4 x last-level cache), capped by the device's largest buffer (GL: the storage-block limit); the
-size used is each ceiling cell's `n`.
+read: a read-only vector stream with four accumulators; copy: a vector read + write stream
+(bytes counted both ways); fma: independent multiply-add chains of vectors in registers, enough
+of them to cover the FMA latency on every SIMD unit.
+
+The *fixed* ceilings are the best over a small sweep of launch shapes at a working set of
+max(256 MiB, 4 x last-level cache), capped by the device's largest buffer (GL: the storage-block
+limit); the size used is each cell's `n`. Beside them, the *bandwidth curve*: read and copy at
+working sets from 32 KiB (L1) up, each launch streaming the set `passes` times (at least
+CURVE_BYTES per launch), so a small set measures its cache level, not the launch overhead. Every
+cell is judged against the roof at its own working set (readout/ceilings.py).
+
+Ceiling cells measure with their own stopping rule (CEILING_MEASURE: a 1% noise target, at
+least 10 samples), whatever the preset's, since every fraction of a run depends on them.
 """
 
 from __future__ import annotations
@@ -19,7 +27,6 @@ from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 
 MIB = 2**20
 FMA_ITERATIONS = 1024
-FMA_CHAINS = 8
 FMA_M, FMA_C = 0.999, 0.001  # a <- a * m + c converges to 1: stable in float32
 # Launch shapes swept per device: (local_size, items_per_thread as vectors, access, vector width)
 SHAPES = {
@@ -29,32 +36,47 @@ SHAPES = {
     # float16 loads fill AVX-512 registers (APIs without them skip that shape with the reason)
     "cpu": [(16, 1024, "contiguous", 4), (256, 16, "strided", 4), (16, 64, "contiguous", 16)],
 }
-FMA_THREADS = {"gpu": 2**18, "cpu": 2**10}
+# The bandwidth curve: one shape per device kind (that of the fixed sweep that suits small sets)
+CURVE_SHAPES = {"gpu": [(256, 4, "strided", 4)], "cpu": [(16, 16, "contiguous", 16), (16, 16, "contiguous", 4)]}
+CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3, L3, DRAM
+CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
+# FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
+FMA_SHAPES = {"gpu": [(256, 8, 1), (256, 16, 1), (128, 8, 4)], "cpu": [(64, 16, 16), (256, 8, 16), (64, 16, 4)]}
+FMA_THREADS = {"gpu": 2**18, "cpu": 2**12}
+CEILING_MEASURE = {"warmup": 2, "min_samples": 10, "noise_target": 0.01, "budget_s": 1.0}
+PATTERN = 2**16  # the stream's values repeat with this period (drawn once, seeded)
 
 AXES = [
-    Axis("n", "pow2", (2**26,), minimum=2**10, maximum=2**30, help="float32 elements streamed"),
+    Axis("n", "pow2", (2**26,), minimum=2**10, maximum=2**30, help="float32 elements (read, copy) or threads (fma)"),
+    Axis("passes", "int", (1,), minimum=1, maximum=2**20, help="times one launch streams the working set"),
     Axis("local_size", "int", (256,), minimum=1, maximum=1024, role="launch"),
     Axis("items_per_thread", "int", (4,), minimum=1, maximum=65536, role="launch"),
     Axis("access", "str", ("strided",), choices=("strided", "contiguous"), role="memory"),
-    Axis("vector_width", "int", (4,), minimum=4, maximum=16, role="launch", help="floats per load"),
+    Axis("vector_width", "int", (4,), minimum=1, maximum=16, role="launch", help="floats per load or per chain"),
+    Axis("chains", "int", (8,), minimum=1, maximum=32, role="launch", help="independent FMA chains per work-item"),
 ]
 
+STREAM_AXES = ("passes", "local_size", "items_per_thread", "access", "vector_width")
 VARIANTS = [
-    Variant("read", "read-only vector stream, four accumulators",
-            ("local_size", "items_per_thread", "access", "vector_width")),
-    Variant("copy", "vector read + write stream",
-            ("local_size", "items_per_thread", "access", "vector_width")),
-    Variant("fma", "independent FMA chains in registers (n = threads)", ("local_size",)),
+    Variant("read", "read-only vector stream, four accumulators", STREAM_AXES),
+    Variant("copy", "vector read + write stream", STREAM_AXES),
+    Variant("fma", "independent vector FMA chains in registers (n = threads)", ("local_size", "chains", "vector_width")),
 ]
 
 
 class Ceiling(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        # Small positive integers: every partial sum is exact, so a skipped element shows.
-        return {"x": rng.integers(1, 5, params["n"], dtype=np.uint8).astype(np.float32)}
+        # Small positive integers: every partial sum is exact, so a skipped element shows. A
+        # seeded block repeated: gigabytes of input in the time of a copy, not of a draw.
+        n = params["n"]
+        block = rng.integers(1, 5, min(n, PATTERN), dtype=np.uint8).astype(np.float32)
+        return {"x": np.resize(block, n), "block": block}
 
     def reference(self, params: dict, inputs: dict) -> dict:
-        return {"total": float(inputs["x"].sum(dtype=np.float64))}
+        n, block = params["n"], inputs["block"]
+        whole, rest = divmod(n, block.size)
+        total = whole * float(block.sum(dtype=np.float64)) + float(block[:rest].sum(dtype=np.float64))
+        return {"total": total * params.get("passes", 1)}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               context: dict | None = None) -> Check:
@@ -70,26 +92,35 @@ class Ceiling(Workload):
                 return Check(True, 0.0, 0.0, 0.0, "bit-exact copy")
             bad = int(np.count_nonzero(out != inputs["x"]))
             return Check(False, math.inf, math.inf, 0.0, f"{bad} elements differ")
-        want = fma_reference(inputs["x"][: out.size])
+        p = cell.p
+        want = fma_reference(inputs["x"][: out.size], p["chains"], p["vector_width"])
         err = float(np.max(np.abs(out - want)))
-        return Check(err <= 1e-3, err, err, 1e-3, f"{FMA_ITERATIONS} iterations x {FMA_CHAINS} chains")
+        tol = 1e-6 * p["chains"] * p["vector_width"] * FMA_ITERATIONS  # float32 steps that converge
+        return Check(err <= tol, err, err, tol, f"{FMA_ITERATIONS} iterations x {p['chains']} chains x "
+                                               f"{p['vector_width']} lanes")
 
     def traffic(self, cell: Cell) -> Traffic:
-        n = cell.p["n"]
+        """Bytes streamed per launch (the working set times its passes); the working set itself
+        (what decides the cache level) is `n` elements."""
+        p = cell.p
+        n, passes = p["n"], p.get("passes", 1)
         if cell.variant == "read":
-            return Traffic(4 * n, 0, n, kind="read")
+            return Traffic(4 * n * passes, 0, n * passes, kind="read")
         if cell.variant == "copy":
-            return Traffic(4 * n, 4 * n, 0, kind="copy")
-        return Traffic(4 * n, 4 * n, 2 * FMA_ITERATIONS * FMA_CHAINS * n, kind="fma")
+            return Traffic(4 * n * passes, 4 * n * passes, 0, kind="copy")
+        return Traffic(4 * n, 4 * n, 2 * FMA_ITERATIONS * p["chains"] * p["vector_width"] * n, kind="fma")
 
 
-def fma_reference(x: np.ndarray) -> np.ndarray:
-    """What each thread's FMA_CHAINS chains sum to after FMA_ITERATIONS steps (float64)."""
+
+def fma_reference(x: np.ndarray, chains: int, width: int) -> np.ndarray:
+    """What each thread's chains sum to after FMA_ITERATIONS steps (float64): chain c, lane l
+    starts at x + 0.125 c + 0.0625 l, and the affine step has a closed form."""
     total = np.zeros(x.size, np.float64)
     mk = FMA_M**FMA_ITERATIONS
-    for chain in range(FMA_CHAINS):
-        a0 = x.astype(np.float64) + 0.125 * chain
-        total += mk * a0 + FMA_C * (1 - mk) / (1 - FMA_M)
+    for chain in range(chains):
+        for lane in range(width):
+            a0 = x.astype(np.float64) + 0.125 * chain + 0.0625 * lane
+            total += mk * a0 + FMA_C * (1 - mk) / (1 - FMA_M)
     return total
 
 
@@ -107,22 +138,51 @@ def working_set_bytes(info: DeviceInfo) -> tuple[int, str]:
 
 
 def cells_for(info: DeviceInfo) -> list[Cell]:
-    """The ceiling sweep of one device."""
+    """The ceiling sweep of one device: the fixed working set over launch shapes, the bandwidth
+    curve below it, and the FMA shapes."""
     nbytes, _ = working_set_bytes(info)
-    n = nbytes // 4
     cells = []
     for ls, ipt, access, width in SHAPES[info.kind]:
         for variant in ("read", "copy"):
-            params = (("n", n), ("local_size", ls), ("items_per_thread", ipt), ("access", access),
-                      ("vector_width", width))
-            cells.append(Cell("ceiling", variant, info.slug, params))
-    for ls in (256,) if info.kind == "cpu" else (128, 256):
-        cells.append(Cell("ceiling", "fma", info.slug, (("n", FMA_THREADS[info.kind]), ("local_size", ls))))
+            cells.append(_stream_cell(info, variant, nbytes // 4, 1, ls, ipt, access, width))
+    for size in (s for s in CURVE_SIZES if s < nbytes):
+        for ls, ipt, access, width in CURVE_SHAPES[info.kind]:
+            for variant in ("read", "copy"):
+                n = size // 4 // (2 if variant == "copy" else 1)  # copy's working set is both buffers
+                ipt_here = max(1, min(ipt, n // (width * ls)))  # a few work-groups at least
+                passes = min(max(1, CURVE_BYTES // size), exact_passes(ipt_here, width))
+                limit = info.features.get("loop_limit")
+                if limit:  # Mesa's software rasterizers end a shader's loops after this many steps
+                    passes = max(1, min(passes, limit // (2 * (ipt_here + 1))))
+                cells.append(_stream_cell(info, variant, n, passes, ls, ipt_here, access, width))
+    for ls, chains, width in FMA_SHAPES[info.kind]:
+        cells.append(Cell("ceiling", "fma", info.slug, (("n", FMA_THREADS[info.kind]), ("local_size", ls),
+                                                         ("chains", chains), ("vector_width", width))))
     return cells
 
 
-WORKLOAD = Ceiling("ceiling", "device ceilings: read, copy, fma", AXES, problem_axes=("n",),
-                   variants=VARIANTS, input_axes=("n",))
+def _stream_cell(info: DeviceInfo, variant: str, n: int, passes: int, ls: int, ipt: int, access: str,
+                 width: int) -> Cell:
+    return Cell("ceiling", variant, info.slug, (("n", n), ("passes", passes), ("local_size", ls),
+                                                ("items_per_thread", ipt), ("access", access), ("vector_width", width)))
+
+
+def exact_passes(items: int, width: int) -> int:
+    """Most passes for which a read's per-work-item float32 partial stays an exact integer:
+    items x width x passes values of at most 4 under 2^24."""
+    return max(1, 2**22 // (items * width))
+
+
+WORKLOAD = Ceiling("ceiling", "device ceilings: read, copy, fma, and the bandwidth curve", AXES,
+                   problem_axes=("n", "passes"), variants=VARIANTS, input_axes=("n",))
+WORKLOAD.measure = CEILING_MEASURE
+
+
+def working_set_of(cell: Cell) -> int:
+    """Bytes a ceiling cell keeps live, whatever its passes: the stream's buffers (read: the
+    input; copy: input and output), or the fma's input and output."""
+    n = cell.p["n"]
+    return 4 * n * (1 if cell.variant == "read" else 2)
 
 
 def stream_groups(cell: Cell) -> int:
@@ -144,16 +204,16 @@ def defines(cell: Cell) -> dict[str, object]:
         "ACCESS_CONTIGUOUS": int(p.get("access") == "contiguous"),
         "VECTOR_WIDTH": p.get("vector_width", 4),
         "FMA_ITERATIONS": FMA_ITERATIONS,
-        "FMA_CHAINS": FMA_CHAINS,
+        "FMA_CHAINS": p.get("chains", 1),
         "FMA_M": f"{FMA_M}f",
         "FMA_C": f"{FMA_C}f",
     }
 
 
 def require_vector_width(cell: Cell, supported: tuple[int, ...], reason: str) -> None:
-    """The 16-wide CPU shape exists where the API has such vectors; elsewhere a skip."""
+    """The wide CPU shapes exist where the API has such vectors; elsewhere a skip."""
     from gpgpu.errors import Skip
 
     width = cell.p.get("vector_width", 4)
-    if cell.variant != "fma" and width not in supported:
+    if width not in supported:
         raise Skip(f"vector_width={width}: {reason}")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.backends import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups
+from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups, working_set_of
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -24,7 +24,10 @@ def glsl_defines(cell: Cell) -> dict[str, object]:
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
-    require_vector_width(cell, (4,), "GLSL vectors have at most 4 components")
+    if cell.variant == "fma":
+        require_vector_width(cell, (1, 4), "the GLSL FMA chains are float or vec4")
+    else:
+        require_vector_width(cell, (4,), "the GLSL streams load vec4s")
     p, info = cell.p, device.info
     ls = p["local_size"]
     require_local_size(ls, info.max_work_group_size, "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
@@ -41,14 +44,16 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
     out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)
-    run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, n=elements)  # noqa: E731
+    passes = p.get("passes", 1)
+    run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, n=elements, passes=passes)  # noqa: E731
     report = device.kernel_report(program)
     return Launch(
         run=run,
         outputs=lambda: {"result": device.download(out, (count,), np.float32)},
         occupancy=occupancy.describe(info, ls, None, 0,
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
-        launch_shape={"global_size": groups * ls, "local_size": ls, "dispatch": list(grid)},
+        launch_shape={"global_size": groups * ls, "local_size": ls, "dispatch": list(grid),
+                      "working_set_bytes": working_set_of(cell)},
     )
 
 

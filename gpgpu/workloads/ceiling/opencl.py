@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.backends import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, stream_groups
+from gpgpu.workloads.ceiling import defines, fma_groups, stream_groups, working_set_of
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -22,18 +22,18 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
     q = device.queue
     if cell.variant == "fma":
-        groups, count, args_n = fma_groups(cell), p["n"], np.uint32(p["n"])
+        groups, count, args = fma_groups(cell), p["n"], (np.uint32(p["n"]),)
     else:
-        groups, args_n = stream_groups(cell), np.uint32(p["n"] // p["vector_width"])
+        groups, args = stream_groups(cell), (np.uint32(p["n"] // p["vector_width"]), np.uint32(p["passes"]))
         count = p["n"] if cell.variant == "copy" else groups * ls
     out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
     device.fill(out, np.nan, count)
-    run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, args_n)  # noqa: E731
+    run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, *args)  # noqa: E731
     return Launch(
         run=run,
         outputs=lambda: {"result": device.download(out, (count,), np.float32)},
         occupancy=occupancy.describe(info, ls, report.get("registers"), report["local_mem_bytes"]),
-        launch_shape={"global_size": groups * ls, "local_size": ls},
+        launch_shape={"global_size": groups * ls, "local_size": ls, "working_set_bytes": working_set_of(cell)},
     )
 
 

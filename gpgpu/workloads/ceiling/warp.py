@@ -13,12 +13,12 @@ import numpy as np
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.workloads.ceiling import (
     FMA_C,
-    FMA_CHAINS,
     FMA_ITERATIONS,
     FMA_M,
     fma_groups,
     require_vector_width,
     stream_groups,
+    working_set_of,
 )
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
@@ -26,7 +26,8 @@ from gpgpu.workloads.spec import Cell, Launch
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Allocate, upload and poison; record the launch (nothing here is timed)."""
-    require_vector_width(cell, (4,), "the Warp ceiling kernels load wp.vec4 only")
+    if cell.variant != "fma":
+        require_vector_width(cell, (4,), "the Warp ceiling streams load wp.vec4 only")
     import warp as wp
 
     kernels = kernelsrc.warp_module("ceiling/ceiling_warp.py")
@@ -47,20 +48,21 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     device.fill(out, np.nan, count)  # poisoned: an element the kernel skips fails the check
 
     if cell.variant == "fma":
-        kernel = kernels.fma_kernel(FMA_ITERATIONS, FMA_CHAINS, FMA_M, FMA_C)
+        kernel = kernels.fma_kernel(FMA_ITERATIONS, p["chains"], p["vector_width"], FMA_M, FMA_C)
         args = [x.arg, out, p["n"]]
     else:
         x4, contiguous = device.view(x.arg, wp.vec4), int(p["access"] == "contiguous")
         target = device.view(out, wp.vec4) if cell.variant == "copy" else out
         kernel = kernels.ceiling_copy if cell.variant == "copy" else kernels.ceiling_read
-        args = [x4, target, p["n"] // 4, global_size, p["items_per_thread"], contiguous]
+        args = [x4, target, p["n"] // 4, global_size, p["items_per_thread"], contiguous, p["passes"]]
     command = device.launch(kernel, global_size, args, block_dim=ls)
     block_dim = device.effective_block_dim(ls)
     return Launch(
         run=command.launch,
         outputs=lambda: {"result": device.download(out, (count,), np.float32)},
         occupancy=occupancy.describe(info, ls, None, 0, block_dim=block_dim),
-        launch_shape={"global_size": global_size, "local_size": ls, "block_dim": block_dim},
+        launch_shape={"global_size": global_size, "local_size": ls, "block_dim": block_dim,
+                      "working_set_bytes": working_set_of(cell)},
     )
 
 
