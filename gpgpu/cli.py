@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
                      help="continue an interrupted run, skipping the cells it already holds")
     run.add_argument("--no-ceilings", action="store_true", help="skip the per-device ceilings")
+    run.add_argument("--fresh-ceilings", action="store_true",
+                     help="measure the ceilings even where the cache (a week, per device and driver) has them")
     run.add_argument("--kernel-dir", default=None, help=argparse.SUPPRESS)  # tests: broken kernels
     run.add_argument("--json", action="store_true")
     run.set_defaults(func=cmd_run)
@@ -155,7 +157,8 @@ def cmd_run(args, argv) -> int:
     db = default_db(args)
     resume = _resume_id(args.resume, db) if args.resume else None
     options = runner.RunOptions(database=db, seed=args.seed, measure=measure, timeout_s=timeout,
-                                kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings)
+                                kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings,
+                                fresh_ceilings=args.fresh_ceilings)
     bar = ProgressBar(sys.stderr, enabled=not args.json)
     try:
         run_id = runner.run(matrix, selection, options, argv, bar.update)

@@ -64,5 +64,6 @@ class KernelDevice(BaselineDevice, Protocol):
     def fill(self, buffer: Any, value: float, count: int) -> Any:
         """Set the first `count` float32 values on the device (resets and NaN poisoning)."""
 
-    def download(self, buffer: Any, shape: Any, dtype: Any) -> np.ndarray:
-        """A fresh host copy of the buffer's contents."""
+    def download(self, buffer: Any, shape: Any, dtype: Any, out: np.ndarray | None = None) -> np.ndarray:
+        """A host copy of the buffer's contents: a fresh array, or `out` filled (a host array
+        reused across downloads spares gigabyte page faults)."""

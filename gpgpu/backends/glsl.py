@@ -443,8 +443,8 @@ class GLSLDevice(Device):
         ubo = self.ctx.buffer(padded.tobytes())
         return lambda: ubo.bind_to_uniform_block(ubo_binding)
 
-    def download(self, buffer, shape, dtype) -> np.ndarray:
-        out = np.empty(shape, dtype=dtype)
+    def download(self, buffer, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
+        out = np.empty(shape, dtype=dtype) if out is None else out
         self.barrier()
         if getattr(buffer, "extra", None) == PERSISTENT_MAPPING:
             # mapped for writing for good: GL cannot map it again to read, so copy it out first

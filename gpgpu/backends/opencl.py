@@ -23,6 +23,7 @@ from gpgpu.backends.base import (
 from gpgpu.errors import KernelBuildError, Skip
 
 TIMER = "opencl-profiling-event"
+ZERO_COPY_ALIGNMENT = 128  # bytes: a float16 load and the CPU's cache line
 
 
 def _cl():
@@ -248,8 +249,8 @@ class OpenCLDevice(Device):
         """Set `count` float32 values of the buffer to `value` on the device (resets, poisoning)."""
         return self.cl.enqueue_fill_buffer(self.queue, buffer, np.float32(value), 0, 4 * count)
 
-    def download(self, buffer, shape, dtype) -> np.ndarray:
-        out = np.empty(shape, dtype=dtype)
+    def download(self, buffer, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
+        out = np.empty(shape, dtype=dtype) if out is None else out
         self.cl.enqueue_copy(self.queue, out, buffer, is_blocking=True)
         return out
 
@@ -274,6 +275,14 @@ class HostInput:
         elif strategy == "mapped":
             self.arg = cl.Buffer(ctx, mf.READ_ONLY | mf.ALLOC_HOST_PTR, nbytes)
         elif strategy == "zero-copy":
+            # A zero-copy caller allocates aligned host memory (vector loads of 64 bytes need it);
+            # an array that is not aligned is copied once, at placement, into one that is.
+            if self.host.ctypes.data % ZERO_COPY_ALIGNMENT:
+                aligned = np.empty(self.host.nbytes + ZERO_COPY_ALIGNMENT, np.uint8)
+                start = -aligned.ctypes.data % ZERO_COPY_ALIGNMENT
+                view = aligned[start:start + self.host.nbytes].view(self.host.dtype).reshape(self.host.shape)
+                np.copyto(view, self.host)
+                self.host = view
             self.arg = cl.Buffer(ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=self.host)
         elif strategy == "svm":
             self._svm_array = cl.csvm_empty(ctx, self.host.shape, self.host.dtype)

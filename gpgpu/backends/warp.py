@@ -248,8 +248,11 @@ class WarpDevice(Device):
         target = array if count is None or count >= array.shape[0] else array[:count]
         target.fill_(value)
 
-    def download(self, array, shape, dtype) -> np.ndarray:
+    def download(self, array, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
         data = array.numpy()
+        if out is not None:
+            np.copyto(out.reshape(-1), data.reshape(-1).astype(dtype, copy=False))
+            return out
         if self.is_cuda:  # already a fresh host copy
             return data.astype(dtype, copy=False).reshape(shape)
         return np.array(data, dtype=dtype, copy=True).reshape(shape)  # a view of live memory

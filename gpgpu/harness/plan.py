@@ -58,7 +58,7 @@ def build(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]], w
         if not mine:
             continue
         if with_ceilings and info["backend"] in backends.KERNEL_BACKENDS:
-            mine = ceiling.cells_for(DeviceInfo.from_dict(info)) + mine
+            mine = by_inputs(ceiling.cells_for(DeviceInfo.from_dict(info))) + mine
         plan.cells[info["slug"]] = mine
     all_cells = [c for cells in plan.cells.values() for c in cells]
     ignored = {d["slug"]: d.get("ignored_axes", {}) for d in devices}

@@ -10,6 +10,7 @@ from typing import Any, Callable
 
 from gpgpu import workloads
 from gpgpu.errors import GpgpuError
+from gpgpu.harness import ceiling_cache
 from gpgpu.harness import plan as plan_mod
 from gpgpu.harness import provenance
 from gpgpu.harness.matrix import Matrix, Selection, matches
@@ -53,6 +54,7 @@ class RunOptions:
     kernel_dir: str | None = None
     resume: int | None = None
     ceilings: bool = True
+    fresh_ceilings: bool = False  # measure the ceilings even where the cache has them
 
 
 @dataclass
@@ -144,13 +146,15 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
             done = results.done_keys(run_id)
         for info in devices:
             if info["slug"] in planned.cells:
-                results.add_device(run_id, info)
+                peers = ceiling_cache.peers(info["fingerprint"])  # clpeak and the like, where measured
+                results.add_device(run_id, {**info, "peers": peers} if peers else info)
         todo = {slug: [c for c in cells if c.key() not in done] for slug, cells in planned.cells.items()
                 if any(d["slug"] == slug for d in devices)}
         total = sum(len(c) for c in todo.values())
         status = "interrupted"
         try:
-            _measure_all(results, run_id, todo, planned.skips, options, total, on_progress)
+            fingerprints = {d["slug"]: d["fingerprint"] for d in devices}
+            _measure_all(results, run_id, todo, planned.skips, options, total, on_progress, fingerprints)
             status = "complete" if not _missing_devices(planned, devices) else "interrupted"
         finally:
             results.finish_run(run_id, status)
@@ -196,27 +200,50 @@ def _missing_devices(planned: plan_mod.Plan, devices: list[dict[str, Any]]) -> l
     return [slug for slug in planned.cells if slug not in present]
 
 
-def _measure_all(results, run_id, todo, skips, options, total, on_progress) -> None:
+def _measure_all(results, run_id, todo, skips, options, total, on_progress, fingerprints) -> None:
     worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
     done = 0
     for slug, cells in todo.items():
         if not cells:
             continue
+        cached = {} if options.fresh_ceilings else _cached_ceilings(fingerprints.get(slug), cells)
+        measured_ceilings: dict[str, dict] = {}
         worker = DeviceWorker(slug, worker_options)
         try:
             for cell in cells:
                 if cell.key() in skips:
                     record = {"status": "skipped", "reason": skips[cell.key()]}
+                elif cell.key() in cached:
+                    record = cached[cell.key()]
                 else:
                     record = _measure_cell(worker, cell, options.timeout_s)
+                    if cell.workload == workloads.CEILING:
+                        measured_ceilings[cell.key()] = record
                 spec = workloads.get(cell.workload)
                 traffic = spec.traffic(cell) if record.get("status") == "verified" else None
                 results.add_cell(run_id, cell, record, traffic)
                 done += 1
                 if on_progress:
                     on_progress(Progress(done, total, cell, record))
+                if measured_ceilings and cell.workload != workloads.CEILING:
+                    _keep_ceilings(fingerprints.get(slug), measured_ceilings)
+                    measured_ceilings = {}
         finally:
             worker.stop()
+        _keep_ceilings(fingerprints.get(slug), measured_ceilings)
+
+
+def _cached_ceilings(fingerprint: str | None, cells: list[Cell]) -> dict[str, dict]:
+    planned = [c for c in cells if c.workload == workloads.CEILING]
+    if not fingerprint or not planned:
+        return {}
+    return ceiling_cache.cached_records(fingerprint, planned) or {}
+
+
+def _keep_ceilings(fingerprint: str | None, records: dict[str, dict]) -> None:
+    """Cache a device's ceilings once all were measured (a partial set, say after Ctrl-C, is not)."""
+    if fingerprint and records:
+        ceiling_cache.store(fingerprint, records)
 
 
 def _measure_cell(worker: DeviceWorker, cell: Cell, timeout_s: float) -> dict[str, Any]:

@@ -35,14 +35,25 @@ def working_set(cell: dict[str, Any]) -> int:
     return int(recorded) if recorded else (cell.get("bytes_read") or 0) + (cell.get("bytes_written") or 0)
 
 
+def peak_rate(cell: dict[str, Any]) -> float | None:
+    """A ceiling is a peak: its rate from the fastest sample (interference on a shared machine
+    only ever slows a sample down), where the run kept it; else from the median."""
+    work = cell.get("flops") if cell.get("traffic_kind") == "fma" else (cell.get("bytes_read") or 0) + (
+        cell.get("bytes_written") or 0)
+    if work and cell.get("min_s"):
+        return work / cell["min_s"] / 1e9
+    return cell_rate(cell)
+
+
 def ceiling_curves(run: dict[str, Any]) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """device slug -> kind -> [point], sorted by working set; a point is the best verified
-    ceiling cell at that working set: rate, working_set_bytes, params, noise, samples, cached."""
+    ceiling cell at that working set: rate (its peak), working_set_bytes, params, noise, samples,
+    cached."""
     best: dict[str, dict[str, dict[int, dict]]] = defaultdict(lambda: defaultdict(dict))
     for cell in run["cells"]:
         if cell["workload"] != workloads.CEILING or cell["status"] != "verified":
             continue
-        rate, ws = cell_rate(cell), working_set(cell)
+        rate, ws = peak_rate(cell), working_set(cell)
         current = best[cell["device"]][cell["variant"]].get(ws)
         if rate and (current is None or rate > current["rate"]):
             best[cell["device"]][cell["variant"]][ws] = {

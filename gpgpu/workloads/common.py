@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES
 from gpgpu.errors import Skip
 from gpgpu.workloads.axes import Axis
@@ -62,3 +64,13 @@ def unavailable_host_memory(params: dict, host_memory: dict[str, str | None]) ->
         return None
     reason = host_memory.get(strategy, f"unknown host-memory strategy {strategy!r}")
     return f"host_memory={strategy}: {reason}" if reason else None
+
+
+
+def aligned_empty(n: int, dtype, alignment: int = 4096) -> np.ndarray:
+    """An uninitialised 1-D array whose data starts on an `alignment`-byte boundary: a device that
+    reads host memory in place (zero-copy) may load it with aligned 64-byte vectors."""
+    itemsize = np.dtype(dtype).itemsize
+    raw = np.empty(n * itemsize + alignment, np.uint8)
+    start = -raw.ctypes.data % alignment
+    return raw[start:start + n * itemsize].view(dtype)

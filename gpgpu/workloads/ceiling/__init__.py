@@ -23,6 +23,7 @@ import numpy as np
 
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.workloads.axes import Axis
+from gpgpu.workloads.common import aligned_empty
 from gpgpu.workloads.spec import Cell, Check, Traffic, Variant, Workload
 
 MIB = 2**20
@@ -37,7 +38,8 @@ SHAPES = {
     "cpu": [(16, 1024, "contiguous", 4), (256, 16, "strided", 4), (16, 64, "contiguous", 16)],
 }
 # The bandwidth curve: one shape per device kind (that of the fixed sweep that suits small sets)
-CURVE_SHAPES = {"gpu": [(256, 4, "strided", 4)], "cpu": [(16, 16, "contiguous", 16), (16, 16, "contiguous", 4)]}
+CURVE_SHAPES = {"gpu": [(256, 4, "strided", 4)], "cpu": [(16, 16, "contiguous", 16)]}
+CURVE_WIDTHS = {"opencl": 16}  # the curve's vector width where an API has float16; 4 elsewhere
 CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3, L3, DRAM
 CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
 # FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
@@ -70,7 +72,14 @@ class Ceiling(Workload):
         # seeded block repeated: gigabytes of input in the time of a copy, not of a draw.
         n = params["n"]
         block = rng.integers(1, 5, min(n, PATTERN), dtype=np.uint8).astype(np.float32)
-        return {"x": np.resize(block, n), "block": block}
+        x = aligned_empty(n, np.float32)  # a zero-copy device may load it with 64-byte vectors
+        x[: block.size] = block
+        filled = block.size
+        while filled < n:  # doubling copies: log2(n / PATTERN) memcpys
+            step = min(filled, n - filled)
+            x[filled: filled + step] = x[:step]
+            filled += step
+        return {"x": x, "block": block}
 
     def reference(self, params: dict, inputs: dict) -> dict:
         n, block = params["n"], inputs["block"]
@@ -143,10 +152,12 @@ def cells_for(info: DeviceInfo) -> list[Cell]:
     nbytes, _ = working_set_bytes(info)
     cells = []
     for ls, ipt, access, width in SHAPES[info.kind]:
-        for variant in ("read", "copy"):
-            cells.append(_stream_cell(info, variant, nbytes // 4, 1, ls, ipt, access, width))
+        for variant in ("read", "copy"):  # copy's working set is its two buffers
+            n = nbytes // 4 // (2 if variant == "copy" else 1)
+            cells.append(_stream_cell(info, variant, n, 1, ls, ipt, access, width))
     for size in (s for s in CURVE_SIZES if s < nbytes):
         for ls, ipt, access, width in CURVE_SHAPES[info.kind]:
+            width = min(width, CURVE_WIDTHS.get(info.backend, 4))
             for variant in ("read", "copy"):
                 n = size // 4 // (2 if variant == "copy" else 1)  # copy's working set is both buffers
                 ipt_here = max(1, min(ipt, n // (width * ls)))  # a few work-groups at least
@@ -176,6 +187,12 @@ def exact_passes(items: int, width: int) -> int:
 WORKLOAD = Ceiling("ceiling", "device ceilings: read, copy, fma, and the bandwidth curve", AXES,
                    problem_axes=("n", "passes"), variants=VARIANTS, input_axes=("n",))
 WORKLOAD.measure = CEILING_MEASURE
+
+
+def input_strategy(info: DeviceInfo) -> str:
+    """Where a ceiling's input lives: on a CPU device that can read host memory in place, the
+    host array itself (an upload of gigabytes would cost more than the measurement); else a copy."""
+    return "zero-copy" if info.kind == "cpu" and info.host_memory.get("zero-copy") is None else "copy"
 
 
 def working_set_of(cell: Cell) -> int:

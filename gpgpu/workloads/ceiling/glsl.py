@@ -6,9 +6,18 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.backends import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, require_vector_width, stream_groups, working_set_of
+from gpgpu.workloads.ceiling import (
+    defines,
+    fma_groups,
+    input_strategy,
+    require_vector_width,
+    stream_groups,
+    working_set_of,
+)
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
+
+REUSE = 6  # inputs, outputs and host copies of two working-set sizes, kept between ceiling cells
 
 KERNEL_FILE = "ceiling/ceiling.comp"
 
@@ -41,15 +50,18 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         count = p["n"] if cell.variant == "copy" else groups * ls
     grid = device.grid(groups)
     # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
-    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
-    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], input_strategy(info)),
+                     keep=REUSE)
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32), keep=REUSE)
     device.fill(out, np.nan, count)
+    # one host array per size for the checks' downloads: a fresh gigabyte each time costs seconds
+    host = device.reuse(("ceiling-host", count), lambda: np.empty(count, np.float32), keep=REUSE)
     passes = p.get("passes", 1)
     run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, n=elements, passes=passes)  # noqa: E731
     report = device.kernel_report(program)
     return Launch(
         run=run,
-        outputs=lambda: {"result": device.download(out, (count,), np.float32)},
+        outputs=lambda: {"result": device.download(out, (count,), np.float32, host)},
         occupancy=occupancy.describe(info, ls, None, 0,
                                      **{k: v for k, v in report.items() if k != "shared_bytes"}),
         launch_shape={"global_size": groups * ls, "local_size": ls, "dispatch": list(grid),

@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.backends import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, stream_groups, working_set_of
+from gpgpu.workloads.ceiling import defines, fma_groups, input_strategy, stream_groups, working_set_of
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
+
+REUSE = 6  # inputs, outputs and host copies of two working-set sizes, kept between ceiling cells
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -19,19 +21,22 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     kernel = built.kernel(name)
     report = device.kernel_report(built, name)
     # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
-    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], input_strategy(info)),
+                     keep=REUSE)
     q = device.queue
     if cell.variant == "fma":
         groups, count, args = fma_groups(cell), p["n"], (np.uint32(p["n"]),)
     else:
         groups, args = stream_groups(cell), (np.uint32(p["n"] // p["vector_width"]), np.uint32(p["passes"]))
         count = p["n"] if cell.variant == "copy" else groups * ls
-    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32), keep=REUSE)
     device.fill(out, np.nan, count)
+    # one host array per size for the checks' downloads: a fresh gigabyte each time costs seconds
+    host = device.reuse(("ceiling-host", count), lambda: np.empty(count, np.float32), keep=REUSE)
     run = lambda: kernel(q, (groups * ls,), (ls,), x.arg, out, *args)  # noqa: E731
     return Launch(
         run=run,
-        outputs=lambda: {"result": device.download(out, (count,), np.float32)},
+        outputs=lambda: {"result": device.download(out, (count,), np.float32, host)},
         occupancy=occupancy.describe(info, ls, report.get("registers"), report["local_mem_bytes"]),
         launch_shape={"global_size": groups * ls, "local_size": ls, "working_set_bytes": working_set_of(cell)},
     )

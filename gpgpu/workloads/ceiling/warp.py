@@ -16,12 +16,15 @@ from gpgpu.workloads.ceiling import (
     FMA_ITERATIONS,
     FMA_M,
     fma_groups,
+    input_strategy,
     require_vector_width,
     stream_groups,
     working_set_of,
 )
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
+
+REUSE = 6  # inputs, outputs and host copies of two working-set sizes, kept between ceiling cells
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -37,15 +40,18 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     if info.kind != "cpu":
         require_local_size(ls, info.max_work_group_size, "Warp's CUDA block limit")
     # ceiling inputs depend on n alone (seeded), so consecutive ceiling cells share the upload
-    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], "copy"))
+    x = device.reuse(("ceiling-x", p["n"]), lambda: device.input_buffer(inputs["x"], input_strategy(info)),
+                     keep=REUSE)
     if cell.variant == "fma":
         groups, count = fma_groups(cell), p["n"]
     else:
         groups = stream_groups(cell)
         count = p["n"] if cell.variant == "copy" else groups * ls
     global_size = groups * ls
-    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32))
+    out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32), keep=REUSE)
     device.fill(out, np.nan, count)  # poisoned: an element the kernel skips fails the check
+    # one host array per size for the checks' downloads: a fresh gigabyte each time costs seconds
+    host = device.reuse(("ceiling-host", count), lambda: np.empty(count, np.float32), keep=REUSE)
 
     if cell.variant == "fma":
         kernel = kernels.fma_kernel(FMA_ITERATIONS, p["chains"], p["vector_width"], FMA_M, FMA_C)
@@ -59,7 +65,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     block_dim = device.effective_block_dim(ls)
     return Launch(
         run=command.launch,
-        outputs=lambda: {"result": device.download(out, (count,), np.float32)},
+        outputs=lambda: {"result": device.download(out, (count,), np.float32, host)},
         occupancy=occupancy.describe(info, ls, None, 0, block_dim=block_dim),
         launch_shape={"global_size": global_size, "local_size": ls, "block_dim": block_dim,
                       "working_set_bytes": working_set_of(cell)},
