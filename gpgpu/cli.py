@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     devices = sub.add_parser("devices", help="list every backend and device with its limits")
     devices.add_argument("--json", action="store_true")
+    devices.add_argument("--peers", action="store_true",
+                         help="also run clpeak on the OpenCL devices and keep its figures beside the ceilings")
     devices.set_defaults(func=cmd_devices)
 
     run = sub.add_parser("run", help="measure a benchmark matrix")
@@ -64,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
                      help="continue an interrupted run, skipping the cells it already holds")
     run.add_argument("--no-ceilings", action="store_true", help="skip the per-device ceilings")
+    run.add_argument("--peers", action="store_true",
+                     help="run clpeak on the OpenCL devices first: its figures go beside the ceilings")
     run.add_argument("--fresh-ceilings", action="store_true",
                      help="measure the ceilings even where the cache (a week, per device and driver) has them")
     run.add_argument("--kernel-dir", default=None, help=argparse.SUPPRESS)  # tests: broken kernels
@@ -136,10 +140,21 @@ def default_db(args) -> str:
 
 def cmd_devices(args, argv) -> int:
     found = runner.discover()
+    measured = {}
+    if args.peers:
+        from gpgpu.harness import peers
+
+        reason = peers.clpeak_available()
+        if reason:
+            raise GpgpuError(f"--peers: {reason}")
+        measured = peers.measure_clpeak(runner.available_devices(found))
     if args.json:
-        print(json.dumps(found, indent=2, default=str))
-    else:
-        print(tables.devices_table(found))
+        print(json.dumps({**found, "peers": measured} if args.peers else found, indent=2, default=str))
+        return 0
+    print(tables.devices_table(found))
+    if args.peers:
+        print()
+        print(tables.peers_table(measured))
     return 0
 
 
@@ -159,6 +174,13 @@ def cmd_run(args, argv) -> int:
     options = runner.RunOptions(database=db, seed=args.seed, measure=measure, timeout_s=timeout,
                                 kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings,
                                 fresh_ceilings=args.fresh_ceilings)
+    if args.peers:
+        from gpgpu.harness import peers
+
+        reason = peers.clpeak_available()
+        if reason:
+            raise GpgpuError(f"--peers: {reason}")
+        peers.measure_clpeak(runner.available_devices(runner.discover()))
     bar = ProgressBar(sys.stderr, enabled=not args.json)
     try:
         run_id = runner.run(matrix, selection, options, argv, bar.update)
@@ -263,6 +285,8 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
         print(json.dumps({**run, "cells": with_fractions(run)}, indent=1, default=str))
         return 0
     print(tables.ceilings_table(run))
+    print()
+    print(tables.timers_table(run))
     print()
     print(tables.cells_table(run, include_ceilings))
     print()

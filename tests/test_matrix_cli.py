@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from gpgpu import workloads
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import matrix
 from gpgpu.workloads import get
@@ -46,7 +47,8 @@ def test_matrix_file_errors_name_the_valid_keys(tmp_path):
     with pytest.raises(GpgpuError, match="not valid TOML"):
         matrix.load(bad)
     bad.write_text("[[blur2]]\n")
-    with pytest.raises(GpgpuError, match="unknown table \\[blur2\\]; valid: measure, reduce, blur"):
+    valid = ", ".join(["measure", *workloads.names()])
+    with pytest.raises(GpgpuError, match=f"unknown table \\[blur2\\]; valid: {valid}"):
         matrix.load(bad)
     bad.write_text("[[reduce]]\nn = ['2^40']\n")
     with pytest.raises(GpgpuError, match="out of range"):
@@ -54,7 +56,7 @@ def test_matrix_file_errors_name_the_valid_keys(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["run", "--workload", "reduse"], "unknown workload 'reduse'; valid: reduce, blur"),
+    (["run", "--workload", "reduse"], "unknown workload 'reduse'; valid: " + ", ".join(workloads.names())),
     (["run", "--variant", "warp-magic"], "unknown variant 'warp-magic'; valid: atomic"),
     (["run", "--backend", "cuda"], "unknown backend 'cuda'; valid: opencl, glsl, warp"),
     (["run", "--device", "opencl:amd"], "unknown device 'opencl:amd'; valid: "),

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from gpgpu import workloads
 from gpgpu import backends
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,4 +75,5 @@ def test_verify_bad_input_is_one_line():
     result = gpgpu("verify", "--workload", "reduse")
     assert result.returncode == 2
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "unknown workload 'reduse'; valid: reduce, blur" in lines[0], result.stderr
+    valid = ", ".join(workloads.names())
+    assert len(lines) == 1 and f"unknown workload 'reduse'; valid: {valid}" in lines[0], result.stderr

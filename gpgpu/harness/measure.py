@@ -3,6 +3,7 @@ or a time budget with the device timer, verify again, then time end to end where
 
 from __future__ import annotations
 
+import statistics
 import time
 import traceback
 from dataclasses import dataclass
@@ -68,17 +69,38 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
     out["check"] = before.as_dict()
     if not before.ok:
         return {**out, "status": "failed", "reason": f"verification failed before timing: {before.detail}"}
-    samples = _time_kernel(device, launch, config)
+    samples, walls = _time_kernel(device, launch, config)
     after = run_and_check(cell, workload, device, launch, inputs, reference)
     out["check_after"] = after.as_dict()
     out["samples"] = samples
     out["stats"] = Stats.from_samples(samples).as_dict()
+    out["timer_check"] = timer_check(samples, walls)
     if not after.ok:
         return {**out, "status": "failed", "reason": f"verification failed after timing: {after.detail}"}
     if launch.end_to_end is not None:
         e2e = _time_end_to_end(device, launch, config)
         out["end_to_end"] = {"samples": e2e, "stats": Stats.from_samples(e2e).as_dict(), "timer": "wall+sync"}
+        below = end_to_end_below_kernel(out["stats"]["median"], out["end_to_end"]["stats"]["median"])
+        if below:
+            out["end_to_end"]["below_kernel"] = below
     return {**out, "status": "verified", "reason": ""}
+
+
+def timer_check(samples: list[float], walls: list[float]) -> dict[str, float]:
+    """The device timer's median beside the wall clock around the same launches: on a long
+    kernel the two agree when the device timer is right; a device time above the wall's is
+    impossible (the readout flags both; gpgpu/readout/timers.py)."""
+    return {"device_s": statistics.median(samples), "wall_s": statistics.median(walls)}
+
+
+def end_to_end_below_kernel(kernel_s: float, e2e_s: float, slack: float = 0.02) -> str:
+    """An upload + kernel + download cannot take less than the kernel: where the medians say so,
+    the kernel's timer carries overhead of its own at this size (a wall-clock timer's
+    synchronize, an event's resolution), and the cell says so instead of passing either off."""
+    if e2e_s < kernel_s * (1 - slack):
+        return (f"end-to-end {e2e_s * 1e3:.4g} ms is below the kernel's {kernel_s * 1e3:.4g} ms: at this size the "
+                "kernel timer's own overhead dominates; neither time is a bandwidth to trust")
+    return ""
 
 
 def run_and_check(cell, workload, device, launch: Launch, inputs, reference):
@@ -90,21 +112,25 @@ def run_and_check(cell, workload, device, launch: Launch, inputs, reference):
     return workload.check(cell, inputs, reference, launch.outputs(), launch.check_context)
 
 
-def _time_kernel(device, launch: Launch, config: MeasureConfig) -> list[float]:
+def _time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[float], list[float]]:
+    """Device-timer samples, and the wall clock around each (the timer cross-check)."""
     for _ in range(config.warmup):
         if launch.reset:
             launch.reset()
         launch.run()
     device.synchronize()
     samples: list[float] = []
+    walls: list[float] = []
     start = time.perf_counter()
     while len(samples) < config.max_samples:
         if launch.reset:
             launch.reset()  # untimed: the device timer covers `run` only
+        before = time.perf_counter()
         samples.append(device.time(launch.run))
+        walls.append(time.perf_counter() - before)
         if _should_stop(samples, time.perf_counter() - start, config):
             break
-    return samples
+    return samples, walls
 
 
 def _should_stop(samples: list[float], elapsed: float, config: MeasureConfig) -> bool:

@@ -75,6 +75,13 @@ def devices_table(found: dict[str, Any]) -> str:
                    "global mem", "API | driver"], rows, wrap=(2, 8))
 
 
+def peers_table(measured: dict[str, dict[str, Any]]) -> str:
+    """clpeak's figures per OpenCL device (kept with the ceilings for later runs)."""
+    rows = [[slug, f"{f.get('read_gbps', 0):.4g} GB/s", f"{f.get('fma_gflops', 0):.4g} GFLOP/s", f.get("tool", "")]
+            for slug, f in measured.items()]
+    return render(["device", "clpeak global bandwidth (best width)", "clpeak single precision (best width)", "how"], rows)
+
+
 def _ms(seconds: float | None) -> str:
     if seconds is None:
         return ""
@@ -101,9 +108,13 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
                      _ms(c.get("median_s")), f"{rate:.3g} {_unit(c)}" if rate else "",
                      _pct(c.get("ceiling_fraction")), _pct(c.get("best_fraction")),
-                     _ms(c.get("e2e_median_s")), status])
+                     _ms(c.get("e2e_median_s")) + (" (< kernel)" if _below_kernel(c) else ""), status])
     return render(["device", "variant", "state", "median ms", "rate", "% ceiling", "% best",
                    "end-to-end ms", "verified"], rows, wrap=(2, 8))
+
+
+def _below_kernel(cell: dict[str, Any]) -> bool:
+    return bool(((cell.get("detail") or {}).get("end_to_end") or {}).get("below_kernel"))
 
 
 def ceilings_table(run: dict[str, Any]) -> str:
@@ -118,9 +129,20 @@ def ceilings_table(run: dict[str, Any]) -> str:
             shape = " ".join(f"{k}={v}" for k, v in fixed["params"].items() if k not in size_axes)
             curve = "  ".join(f"{_size(p['working_set_bytes'])}: {p['rate']:.3g}" for p in points[:-1])
             rows.append([slug, kind, f"{fixed['rate']:.4g} {unit}", _noise(fixed), shape,
-                         _size(fixed["working_set_bytes"]) if kind != "fma" else "", curve, _origin(fixed)])
+                         _size(fixed["working_set_bytes"]) if kind != "fma" else "", curve, _origin(fixed),
+                         _peer(run, slug, kind)])
     return render(["device", "ceiling", "rate", "noise", "best launch shape", "working set",
-                   "smaller working sets (GB/s)", "measured"], rows, wrap=(4, 6))
+                   "smaller working sets (GB/s)", "measured", "clpeak"], rows, wrap=(4, 6))
+
+
+PEER_FIGURES = {"read": "read_gbps", "fma": "fma_gflops"}
+
+
+def _peer(run: dict[str, Any], slug: str, kind: str) -> str:
+    """clpeak's figure for this kind, where the device was measured by it, and our ratio to it."""
+    figures = ((run["devices"].get(slug) or {}).get("peers") or {}).get("clpeak") or {}
+    peer = figures.get(PEER_FIGURES.get(kind, ""))
+    return f"{peer:.4g}" if peer else ""
 
 
 def _noise(point: dict[str, Any]) -> str:
@@ -137,6 +159,19 @@ def _origin(point: dict[str, Any]) -> str:
     hours = cached.get("age_s", 0) / 3600
     age = f"{hours:.1f} h" if hours < 48 else f"{hours / 24:.1f} days"
     return f"cached, {age} old"
+
+
+def timers_table(run: dict[str, Any]) -> str:
+    """Per device: its timer, whether the run's longest cell says it can be trusted, and the
+    cells whose times contradict each other."""
+    from gpgpu.readout.timers import verdicts
+
+    rows = []
+    for v in verdicts(run):
+        trust = {True: "trusted", False: "UNTRUSTED", None: "not checked"}[v.trusted]
+        rows.append([v.device, v.timer, trust, v.detail, v.impossible or "", v.below_kernel or ""])
+    return render(["device", "timer", "check", "against wall clock", "device > wall", "end-to-end < kernel"],
+                  rows, wrap=(3,))
 
 
 def summary_line(run: dict[str, Any]) -> str:

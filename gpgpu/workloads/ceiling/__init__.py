@@ -44,8 +44,8 @@ CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3,
 CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
 # FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
 FMA_SHAPES = {"gpu": [(256, 8, 1), (256, 16, 1), (128, 8, 4)], "cpu": [(64, 16, 16), (256, 8, 16), (64, 16, 4)]}
-FMA_THREADS = {"gpu": 2**18, "cpu": 2**12}
-CEILING_MEASURE = {"warmup": 2, "min_samples": 10, "noise_target": 0.01, "budget_s": 1.0}
+FMA_THREADS = {"gpu": 2**18, "cpu": 2**14}  # a few ms a launch: long enough to outlast scheduling noise
+CEILING_MEASURE = {"warmup": 2, "min_samples": 10, "noise_target": 0.01, "budget_s": 0.5}
 PATTERN = 2**16  # the stream's values repeat with this period (drawn once, seeded)
 
 AXES = [

@@ -1,0 +1,142 @@
+"""Ceilings a reader can trust: the roof at each cell's working set from the bandwidth curve,
+above-roof cells flagged, ceilings from the fastest sample, the ceiling cache (hit, miss, age,
+expiry), the timer cross-check, end-to-end below kernel, and clpeak's report parsed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpgpu.harness import ceiling_cache, measure, peers
+from gpgpu.readout import ceilings, timers
+from gpgpu.workloads import ceiling
+from gpgpu.workloads.spec import Cell
+
+SLUG = "opencl:x:cpu"
+
+
+def ceiling_cell(variant: str, ws: int, rate: float, min_rate: float | None = None) -> dict:
+    n = ws // 4 // (2 if variant == "copy" else 1)
+    moved = ws if variant == "read" else ws  # read: the set once; copy: its two buffers
+    return {"workload": "ceiling", "variant": variant, "device": SLUG, "status": "verified", "reason": "",
+            "params": {"n": n, "passes": 1}, "traffic_kind": variant, "bytes_read": moved if variant == "read" else ws // 2,
+            "bytes_written": 0 if variant == "read" else ws // 2, "flops": 0, "gbps": rate,
+            "median_s": moved / rate / 1e9, "min_s": moved / (min_rate or rate) / 1e9, "rel_noise": 0.01,
+            "n_samples": 10, "detail": {"launch_shape": {"working_set_bytes": ws}}}
+
+
+def workload_cell(ws: int, rate: float, kind: str = "read") -> dict:
+    return {"workload": "reduce", "variant": "vec4", "device": SLUG, "status": "verified", "reason": "",
+            "params": {"n": ws // 4}, "traffic_kind": kind, "bytes_read": ws, "bytes_written": 4, "gbps": rate,
+            "median_s": 1e-3, "detail": {}}
+
+
+def run_with(*cells) -> dict:
+    return {"devices": {SLUG: {"hardware": "cpu:h", "timer": "opencl-profiling-event"}}, "cells": list(cells)}
+
+
+CURVE = [ceiling_cell("read", 2**15, 300.0), ceiling_cell("read", 2**21, 150.0), ceiling_cell("read", 2**31, 25.0)]
+
+
+def test_roof_is_the_curve_at_the_largest_working_set_not_above_the_cells():
+    points = ceilings.ceiling_curves(run_with(*CURVE))[SLUG]["read"]
+    assert [p["working_set_bytes"] for p in points] == [2**15, 2**21, 2**31]
+    assert ceilings.roof_at(points, 2**14) == pytest.approx(300.0)  # below every point: the smallest
+    assert ceilings.roof_at(points, 2**20) == pytest.approx(300.0)  # between L1 and L2: the L1 point bounds it
+    assert ceilings.roof_at(points, 2**24) == pytest.approx(150.0)
+    assert ceilings.roof_at(points, 2**33) == pytest.approx(25.0)
+    assert ceilings.device_ceilings(run_with(*CURVE))[SLUG]["read"]["rate"] == pytest.approx(25.0)  # fixed: the largest
+
+
+def test_a_cell_above_its_roof_is_flagged_and_one_in_cache_is_not():
+    in_cache = workload_cell(2**16, 200.0)  # 16 KiB + 4 B: under the 300 GB/s L1 roof
+    too_fast = workload_cell(2**28, 160.0)  # 256 MiB at 160 GB/s: over the 2 MiB point (150), the largest not above it
+    got = {c["bytes_read"]: c for c in ceilings.with_fractions(run_with(*CURVE, in_cache, too_fast))
+           if c["workload"] == "reduce"}
+    assert not got[2**16]["above_roof"] and got[2**16]["roof"] == pytest.approx(300.0)
+    assert got[2**28]["above_roof"] and got[2**28]["roof"] == pytest.approx(150.0)
+    assert got[2**16]["ceiling_fraction"] == pytest.approx(200 / 300)
+
+
+def test_a_ceiling_is_its_fastest_sample():
+    peak = ceiling_cell("read", 2**31, rate=20.0, min_rate=25.0)
+    assert ceilings.device_ceilings(run_with(peak))[SLUG]["read"]["rate"] == pytest.approx(25.0)
+
+
+def test_ceiling_cache_hits_with_age_and_misses_when_expired_or_incomplete(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    cells = [Cell("ceiling", "read", SLUG, (("n", 1024), ("passes", 1))),
+             Cell("ceiling", "fma", SLUG, (("n", 64), ("local_size", 64)))]
+    records = {c.key(): {"status": "verified", "samples": [1.0], "stats": {"median": 1.0}} for c in cells}
+    assert ceiling_cache.cached_records("fp", cells) is None
+    ceiling_cache.store("fp", records)
+    hit = ceiling_cache.cached_records("fp", cells)
+    assert hit and all(r["cached"]["age_s"] >= 0 and r["cached"]["measured_at"] for r in hit.values())
+    assert ceiling_cache.cached_records("fp", cells + [Cell("ceiling", "copy", SLUG, (("n", 8),))]) is None
+    later = ceiling_cache.load("fp")["measured_at_s"] + ceiling_cache.TTL_S + 1
+    assert ceiling_cache.cached_records("fp", cells, now=later) is None
+    assert ceiling_cache.cached_records("other-device", cells) is None
+    failed = {k: {**r, "status": "failed"} for k, r in records.items()}
+    ceiling_cache.store("fp2", failed)  # a failed ceiling is never kept
+    assert ceiling_cache.cached_records("fp2", cells) is None
+
+
+def test_timer_verdict_from_the_longest_cell_and_impossible_times():
+    def timed(device_s, wall_s):
+        return {**workload_cell(2**20, 1.0), "detail": {"timer_check": {"device_s": device_s, "wall_s": wall_s}}}
+
+    good = timers.verdicts(run_with(timed(0.05, 0.0502), timed(0.001, 0.003)))[0]
+    assert good.trusted and "ratio" in good.detail
+    reads_zero = timers.verdicts(run_with(timed(0.02, 0.05)))[0]  # a timer reading 40% of the wall clock
+    assert reads_zero.trusted is False
+    impossible = timers.verdicts(run_with(timed(0.05, 0.05), timed(0.002, 0.001)))[0]
+    assert impossible.impossible == 1 and impossible.trusted is False
+    short = timers.verdicts(run_with(timed(0.001, 0.002)))[0]
+    assert short.trusted is None
+
+
+def test_end_to_end_below_kernel_is_named():
+    assert measure.end_to_end_below_kernel(1e-3, 2e-3) == ""
+    assert "below the kernel" in measure.end_to_end_below_kernel(1e-3, 0.5e-3)
+
+
+CLPEAK = """
+Platform: Portable Computing Language
+  Device: pthread-Intel(R) Xeon(R) Processor
+    Driver version  : 3.0-rc2 (Linux x64)
+    Compute units   : 2
+
+    Global memory bandwidth (GBPS)
+      float   : 18.63
+      float4  : 25.36
+      float8  : 26.23
+
+    Single-precision compute (GFLOPS)
+      float   : 2.18
+      float16 : 28.93
+"""
+
+
+def test_clpeak_report_parses_to_the_best_width():
+    (device,) = peers.parse(CLPEAK)
+    assert device["platform"] == "Portable Computing Language" and device["device"].startswith("pthread")
+    assert device["read_gbps"] == 26.23 and device["fma_gflops"] == 28.93
+    assert device["read_gbps_widths"]["float4"] == 25.36
+
+
+def test_curve_cells_stay_exact_and_stream_enough_per_launch():
+    from gpgpu.backends.base import DeviceInfo
+
+    info = DeviceInfo(slug=SLUG, backend="opencl", name="d", vendor="v", kind="cpu", llc_bytes=2**22,
+                      max_alloc_bytes=2**34)
+    curve = [c for c in ceiling.cells_for(info) if c.variant == "read" and c.p["passes"] > 1]
+    assert curve, "the bandwidth curve has points below the fixed working set"
+    for cell in curve:
+        p = cell.p
+        assert p["items_per_thread"] * p["vector_width"] * p["passes"] <= 2**22  # exact float32 partials
+        assert 4 * p["n"] * p["passes"] >= min(ceiling.CURVE_BYTES, 2**22 * 4)
+    fma = [c for c in ceiling.cells_for(info) if c.variant == "fma"]
+    x = np.ones(8, np.float32)
+    want = ceiling.fma_reference(x, 2, 4)
+    assert want.shape == (8,) and np.allclose(want, want[0])
+    assert {c.p["vector_width"] for c in fma} >= {16}
