@@ -21,6 +21,7 @@ def build(run: dict[str, Any], baseline: dict[str, Any] | None = None) -> Docume
                     memory(run), correctness(run), *workload_pictures(run, names)]
     if baseline is not None:
         doc.sections.append(baseline_section(run, baseline))
+    doc.sections.append(timer_checks(run))
     doc.sections.append(provenance(run))
     doc.sections = [s for s in doc.sections if s is not None]
     return doc
@@ -277,6 +278,21 @@ def baseline_section(run: dict[str, Any], baseline: dict[str, Any]) -> Section:
     caption = "slowest and fastest changes" if len(shown) < len(ratios) else "every shared cell"
     return section.add(Table(["cell", f"run {baseline['id']} ms", f"run {run['id']} ms", "ratio"], rows,
                              caption=caption, numeric=(1, 2, 3)))
+
+
+def timer_checks(run: dict[str, Any]) -> Section:
+    """Each device's timer against the wall clock around the same launches (readout/timers.py)."""
+    from gpgpu.readout.timers import AGREE_HIGH, AGREE_LOW, LONG_S, verdicts
+
+    section = Section("Timers").add(Text(
+        f"Every timed cell keeps its device-timer median beside the wall clock around the same launches. On "
+        f"each device's longest cell (at least {LONG_S * 1e3:g} ms) a right timer reads between {AGREE_LOW:g} and "
+        f"{AGREE_HIGH:g} of the wall clock; a device time above the wall clock is impossible; an end-to-end time "
+        "below its kernel time means the kernel timer's own overhead dominates at that size."))
+    rows = [[v.device, v.timer, {True: "trusted", False: "UNTRUSTED", None: "not checked"}[v.trusted], v.detail,
+             v.impossible, v.below_kernel] for v in verdicts(run)]
+    return section.add(Table(["device", "timer", "check", "against wall clock", "device > wall",
+                              "end-to-end < kernel"], rows, caption="timer checks", numeric=(4, 5)))
 
 
 def provenance(run: dict[str, Any]) -> Section:
