@@ -95,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     blur.add_argument("--backend", default="opencl")
     blur.add_argument("--variant", default="separable-local")
     blur.add_argument("--device", default=None, help="device slug (default: the backend's first)")
+    blur.add_argument("--keep-unverified", action="store_true",
+                      help="write the output even when it fails the check against NumPy float64")
     blur.set_defaults(func=cmd_blur)
 
     compare = sub.add_parser("compare", help="compare two runs cell by cell, noise-aware (for CI)")
@@ -214,18 +216,23 @@ def cmd_blur(args, argv) -> int:
     from gpgpu.commands import blur_image
     from gpgpu.workloads import imageio
 
-    picture = imageio.read(args.input)
+    blur_image.weights_for(args.sigma)  # a bad --sigma fails before the image is read
+    picture = imageio.read(args.input, stored=True)
     device = blur_image.open_device(args.backend, args.device)
     pixels, checks = blur_image.blur_picture(picture.pixels, args.sigma, device, args.variant)
+    verified = all(c.ok for c in checks)
+    h, w, channels = picture.pixels.shape
+    summary = (f"{w}x{h}x{channels} {picture.format}, sigma {args.sigma}, {args.variant} on {device.info.slug}: "
+               f"{'verified' if verified else 'FAILED'} against NumPy float64 "
+               f"({blur_image.error_text(checks, picture.format)})")
+    if not verified and not args.keep_unverified:
+        print(f"gpgpu: error: {args.input}: {summary}; {args.output} not written (--keep-unverified writes it)",
+              file=sys.stderr)
+        return 1
     imageio.write(args.output, imageio.Picture(pixels, picture.channel_names, picture.format,
                                                picture.alpha_channel))
-    worst = max(checks, key=lambda c: c.max_abs_err / c.tolerance)
-    verdict = "verified" if all(c.ok for c in checks) else "FAILED"
-    h, w, channels = picture.pixels.shape
-    print(f"{args.output}: {w}x{h}x{channels} {picture.format}, sigma {args.sigma}, "
-          f"{args.variant} on {device.info.slug}: {verdict} against NumPy float64 "
-          f"(max abs err {worst.max_abs_err:.3g}, tolerance {worst.tolerance:.3g})")
-    return 0 if verdict == "verified" else 1
+    print(f"{args.output}: {summary}")
+    return 0 if verified else 1
 
 
 def cmd_compare(args, argv) -> int:

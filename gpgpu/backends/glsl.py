@@ -389,6 +389,15 @@ class GLSLDevice(Device):
             "max_shared_bytes": self.info.local_mem_bytes,
         }
 
+    def require_loop(self, iterations: int, what: str) -> None:
+        """A shader whose outermost loop would run past the driver's loop limit (Mesa's software
+        rasterizers end it there, silently, counting the nested loops' iterations too) is a
+        skip with the reason, not a wrong result."""
+        limit = self.info.features.get("loop_limit")
+        if limit and iterations > limit:
+            raise Skip(f"{what} runs about {iterations} loop iterations in one invocation; {self.info.name} ends "
+                       f"every shader loop after {limit}")
+
     # ---- buffers -----------------------------------------------------------------------
     def check_storage(self, nbytes: int, what: str) -> None:
         """An SSBO bound over GL_MAX_SHADER_STORAGE_BLOCK_SIZE cannot be read whole: skip."""

@@ -25,8 +25,8 @@ class ChannelResult:
 
 def weights_for(sigma: float) -> tuple[int, np.ndarray]:
     """radius = ceil(3 sigma) (at most 32), Gaussian weights normalised in float64."""
-    if not sigma > 0:
-        raise GpgpuError(f"--sigma must be positive, got {sigma}")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise GpgpuError(f"--sigma takes a positive finite number up to {MAX_RADIUS / 3:.2f}, got {sigma}")
     radius = math.ceil(3 * sigma)
     if radius > MAX_RADIUS:
         raise GpgpuError(f"--sigma {sigma} needs radius {radius}; valid: sigma <= {MAX_RADIUS / 3:.2f}")
@@ -70,19 +70,42 @@ def blur_channel(channel: np.ndarray, weights: np.ndarray, radius: int, device, 
     launch = spec.setup_for(variant, device.info.backend)(cell, device, inputs)
     launch.run()
     device.synchronize()
-    outputs = launch.outputs()
-    check = spec.check(cell, inputs, spec.reference(cell.p, inputs), outputs, launch.check_context)
-    return outputs["image"][:h, :w], check
+    got = launch.outputs()["image"]
+    del launch, inputs  # the device's copies: the check needs only the input and the result
+    # checked a strip of rows at a time: no float64 copy of a photograph-sized channel
+    check = spec.check_in_strips(cell, np.ascontiguousarray(square, np.float32), weights, got)
+    return got[:h, :w], check
 
 
 def blur_picture(pixels: np.ndarray, sigma: float, device, variant: str):
-    """Every channel blurred and checked; returns the blurred pixels and per-channel errors."""
+    """Every channel blurred and checked; returns the blurred pixels (in the input's dtype:
+    integers are blurred as value / max in float32 and rounded back) and per-channel errors.
+    One channel is float32 at a time, so a photograph costs its own bytes plus a few channels."""
     radius, weights = weights_for(sigma)
     workloads.get("blur").variant(variant)  # an unknown variant fails before any work
+    scale = float(np.iinfo(pixels.dtype).max) if np.issubdtype(pixels.dtype, np.integer) else None
     out = np.empty_like(pixels)
     checks = []
     for c in range(pixels.shape[2]):
-        blurred, check = blur_channel(pixels[:, :, c], weights, radius, device, variant)
+        channel = pixels[:, :, c].astype(np.float32) / scale if scale else pixels[:, :, c]
+        blurred, check = blur_channel(channel, weights, radius, device, variant)
         checks.append(ChannelResult(str(c), check.max_abs_err, check.tolerance, check.ok))
-        out[:, :, c] = blurred
+        out[:, :, c] = np.rint(np.clip(blurred, 0.0, 1.0) * scale) if scale else blurred
     return out, checks
+
+
+# integer formats OIIO reads as value / max: one step of the stored integer, in those units
+LSB = {"uint8": 1 / 255, "uint16": 1 / 65535}
+
+
+def error_text(checks: list[ChannelResult], stored_format: str) -> str:
+    """The worst channel's error against its tolerance; for integer formats also in steps of the
+    stored value (LSBs), which is what the written file can be off by after rounding."""
+    worst = max(checks, key=lambda c: c.max_abs_err / c.tolerance if c.tolerance else c.max_abs_err)
+    text = f"max abs err {worst.max_abs_err:.3g}, tolerance {worst.tolerance:.3g}"
+    step = LSB.get(stored_format)
+    if step:
+        lsb = worst.max_abs_err / step  # rounding both sides moves them at most one step further apart
+        text += (f"; {lsb:.3g} {stored_format} LSB before rounding, so the written values are within "
+                 f"{math.floor(lsb) + 1 if lsb else 0} LSB of the rounded reference")
+    return text

@@ -20,9 +20,14 @@ def _oiio():
     return oiio
 
 
+STORED = {"uint8": np.uint8, "uint16": np.uint16}  # integer formats that can stay integers in memory
+
+
 @dataclass
 class Picture:
-    """Pixels as float32 (height, width, channels), values as OIIO reports them (uint8 -> 0..1)."""
+    """Pixels (height, width, channels): float32 values as OIIO reports them (uint8 -> 0..1), or,
+    read with stored=True, the file's own integers for uint8 / uint16 files (a quarter or half
+    the memory of float32 for a photograph)."""
 
     pixels: np.ndarray
     channel_names: list[str]
@@ -30,7 +35,7 @@ class Picture:
     alpha_channel: int
 
 
-def read(path: str | Path) -> Picture:
+def read(path: str | Path, stored: bool = False) -> Picture:
     oiio = _oiio()
     path = Path(path)
     if not path.exists():
@@ -40,17 +45,19 @@ def read(path: str | Path) -> Picture:
         raise GpgpuError(f"image {path} cannot be read: {oiio.geterror() or 'unsupported format'}")
     try:
         spec = source.spec()
-        pixels = source.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+        keep = STORED.get(str(spec.format)) if stored else None
+        pixels = source.read_image(0, 0, 0, spec.nchannels, str(spec.format) if keep else oiio.FLOAT)
         if pixels is None:
             raise GpgpuError(f"image {path} cannot be read: {source.geterror()}")
     finally:
         source.close()
-    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    pixels = np.asarray(pixels, dtype=keep or np.float32).reshape(spec.height, spec.width, spec.nchannels)
     return Picture(pixels, list(spec.channelnames), str(spec.format), spec.alpha_channel)
 
 
 def write(path: str | Path, picture: Picture) -> None:
-    """Write with the picture's channels and stored pixel type (OIIO rounds to integer types)."""
+    """Write with the picture's channels and stored pixel type (OIIO rounds float values to
+    integer types; integer pixels are written as they are)."""
     oiio = _oiio()
     h, w, c = picture.pixels.shape
     spec = oiio.ImageSpec(w, h, c, picture.format)
@@ -62,7 +69,8 @@ def write(path: str | Path, picture: Picture) -> None:
     try:
         if not target.open(str(path), spec):
             raise GpgpuError(f"cannot write {path}: {target.geterror()}")
-        if not target.write_image(np.ascontiguousarray(picture.pixels, dtype=np.float32)):
+        pixels = picture.pixels if picture.pixels.dtype in STORED.values() else np.asarray(picture.pixels, np.float32)
+        if not target.write_image(np.ascontiguousarray(pixels)):
             raise GpgpuError(f"cannot write {path}: {target.geterror()}")
     finally:
         target.close()

@@ -240,11 +240,12 @@ void main() {
 #elif defined(KERNEL_SLIDING_PRIVATE)
 // sliding-private: one dispatch, no intermediate, no shared memory (as blur.cl's
 // blur_sliding_private). Each invocation walks down STRIP_ROWS output rows for its ITEMS pixels,
-// keeping the row blurs of the last TAPS input rows in a private array (registers once the
-// constant-count loops unroll): per output row it blurs one new input row (KERNEL_ROWS's taps,
-// same order) and sums the TAPS rows it holds in order j = 0..TAPS-1 (KERNEL_COLUMNS's order), so
-// the result matches separable-global's.
-PIXEL window[TAPS][ITEMS];  // window[j][k]: row blur of input row y - RADIUS + j at x0 + k
+// keeping the row blurs of the last TAPS input rows in a private ring of rows: per output row it
+// blurs one new input row (KERNEL_ROWS's taps, same order) into the ring's oldest slot and sums
+// the TAPS rows it holds from the oldest to the newest (KERNEL_COLUMNS's order), so the result
+// matches separable-global's. A ring rather than shifting every row down: llvmpipe returned
+// wrong sums from the shifting version for windows of 41 rows and more (r >= 20).
+PIXEL window[TAPS][ITEMS];  // window[(head + j) % TAPS][k]: row blur of input row y - RADIUS + j
 
 // Row blur of input row yy at x0..x0+ITEMS-1 into window[slot]: unclamped loads in the
 // interior, clamped columns at the left and right edges (KERNEL_ROWS).
@@ -257,26 +258,26 @@ void blur_row_into(int slot, int x0, int yy) {
     for (int k = 0; k < ITEMS; ++k) window[slot][k] = window_sum(k);
 }
 
-// Drop the oldest row: window[j] = window[j + 1] (register renaming once unrolled).
-void shift_window() {
-    for (int j = 0; j < TAPS - 1; ++j)
-        for (int k = 0; k < ITEMS; ++k) window[j][k] = window[j + 1][k];
-}
-
 void main() {
     const int x0 = first_x(), y0 = row_y() * STRIP_ROWS;
     if (x0 >= width || y0 >= height) return;
-    // rows y0 - RADIUS .. y0 + RADIUS - 1 into window[1..TAPS-1]; the loop's first shift
-    // moves them to window[0..TAPS-2]
+    // rows y0 - RADIUS .. y0 + RADIUS - 1 into ring slots 1..TAPS-1; the loop's first step makes
+    // slot 1 the oldest
+    int head = 0;
     for (int j = 1; j < TAPS; ++j) blur_row_into(j, x0, clamp_index(y0 - RADIUS + j - 1, height));
     const int y_end = min(y0 + STRIP_ROWS, height);
     for (int y = y0; y < y_end; ++y) {
-        shift_window();
-        blur_row_into(TAPS - 1, x0, clamp_index(y + RADIUS, height));
+        const int newest = head;  // the oldest row leaves; the new input row takes its slot
+        head = head + 1 == TAPS ? 0 : head + 1;
+        blur_row_into(newest, x0, clamp_index(y + RADIUS, height));
         for (int k = 0; k < ITEMS; ++k) {
             if (x0 + k >= width) break;
             PIXEL total = PIXEL(0.0);
-            for (int j = 0; j < TAPS; ++j) total += WEIGHT(j) * window[j][k];
+            int slot = head;
+            for (int j = 0; j < TAPS; ++j) {
+                total += WEIGHT(j) * window[slot][k];
+                slot = slot + 1 == TAPS ? 0 : slot + 1;
+            }
             STORE(x0 + k, y, total);
         }
     }

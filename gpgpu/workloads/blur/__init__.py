@@ -86,17 +86,40 @@ def integer_weights(radius: int) -> np.ndarray:
     return (radius + 1 - np.abs(k)).astype(np.float64)
 
 
+REFERENCE_STRIP = 256  # rows the float64 reference works on at a time: its temporaries stay small
+
+
 def separable_reference(image: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """float64 row pass then column pass on an edge-padded image (clamp to edge); an RGBA image
-    (height, width, 4) is blurred channel by channel."""
+    """float64 row pass then column pass on an edge-padded image (clamp to edge), the taps added in
+    order k = 0..2r; an RGBA image (height, width, 4) is blurred channel by channel. Works a strip
+    of rows at a time, so beside its float64 result it holds one float64 copy of the image and a
+    strip's worth of temporaries."""
     if image.ndim == 3:
-        return np.stack([separable_reference(image[:, :, c], weights) for c in range(image.shape[2])], axis=2)
+        out = np.empty(image.shape, np.float64)
+        for c in range(image.shape[2]):
+            out[:, :, c] = separable_reference(image[:, :, c], weights)
+        return out
     r = len(weights) // 2
     h, w = image.shape
-    padded = np.pad(image.astype(np.float64), ((0, 0), (r, r)), mode="edge")
-    rows = sum(weights[k] * padded[:, k:k + w] for k in range(2 * r + 1))
-    padded = np.pad(rows, ((r, r), (0, 0)), mode="edge")
-    return sum(weights[k] * padded[k:k + h, :] for k in range(2 * r + 1))
+    rows = np.empty((h, w), np.float64)
+    for start in range(0, h, REFERENCE_STRIP):
+        padded = np.pad(image[start:start + REFERENCE_STRIP].astype(np.float64), ((0, 0), (r, r)), mode="edge")
+        _taps_into(rows[start:start + REFERENCE_STRIP], weights, lambda k, n: padded[:, k:k + w])
+    out = np.empty((h, w), np.float64)
+    for start in range(0, h, REFERENCE_STRIP):
+        stop = min(start + REFERENCE_STRIP, h)
+        block = rows[np.clip(np.arange(start - r, stop + r), 0, h - 1)]  # clamped rows around the strip
+        _taps_into(out[start:stop], weights, lambda k, n: block[k:k + n])
+    return out
+
+
+def _taps_into(target: np.ndarray, weights: np.ndarray, shifted) -> None:
+    """target = sum over k of weights[k] * shifted(k), added in order (as sum() would)."""
+    target[...] = 0.0
+    product = np.empty_like(target)
+    for k, wk in enumerate(weights):
+        np.multiply(shifted(k, target.shape[0]), wk, out=product)
+        target += product
 
 
 def image_from_file(path: str, side: int, integer: bool, pixel: str = "r32f") -> np.ndarray:
@@ -158,25 +181,17 @@ class Blur(Workload):
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               context: dict | None = None) -> Check:
-        got = np.asarray(outputs["image"], dtype=np.float64)
+        stored = np.asarray(outputs["image"])
         want = reference["image"]
-        if np.asarray(outputs["image"]).dtype != inputs["image"].dtype:
-            return Check(False, math.inf, math.inf, 0.0,
-                         f"stored as {np.asarray(outputs['image']).dtype}, want {inputs['image'].dtype}")
-        if got.shape != want.shape:
-            return Check(False, math.inf, math.inf, 0.0, f"shape {got.shape}, want {want.shape}")
-        if not np.all(np.isfinite(got)):
-            return Check(False, math.inf, math.inf, 0.0, f"{int(np.sum(~np.isfinite(got)))} non-finite pixels")
-        err = np.abs(got - want)
-        r = cell.p["radius"]
-        interior = err[r:-r, r:-r] if err.shape[0] > 2 * r else err[:0, :0]
-        border = err.copy()
-        if interior.size:
-            border[r:-r, r:-r] = 0
-        inner_max = float(interior.max()) if interior.size else 0.0
-        border_max = float(border.max())
+        if stored.dtype != inputs["image"].dtype:
+            return Check(False, math.inf, math.inf, 0.0, f"stored as {stored.dtype}, want {inputs['image'].dtype}")
+        if stored.shape != want.shape:
+            return Check(False, math.inf, math.inf, 0.0, f"shape {stored.shape}, want {want.shape}")
+        errors = _region_errors(stored, want, cell.p["radius"])
+        if errors is None:
+            return Check(False, math.inf, math.inf, 0.0, f"{int(np.sum(~np.isfinite(stored)))} non-finite pixels")
+        inner_max, border_max, rel = errors
         max_err = max(inner_max, border_max)
-        rel = float(np.sqrt((err ** 2).sum() / max((want ** 2).sum(), 1e-300)))
         if cell.p["data"] == "integer":
             ok = max_err == 0
             return Check(ok, max_err, rel, 0.0, f"exact: interior {inner_max:g}, border {border_max:g}")
@@ -189,6 +204,28 @@ class Blur(Workload):
         tol = max((taps + 4) * 2.0**-24 * scale, self.variant(cell.variant).tolerance * scale)
         ok = max_err <= tol
         return Check(ok, max_err, rel, tol, f"interior {inner_max:.3g}, border {border_max:.3g}")
+
+    def check_in_strips(self, cell: Cell, image: np.ndarray, weights64: np.ndarray, got: np.ndarray,
+                        context: dict | None = None, strip_rows: int = 512) -> Check:
+        """This check on a large single-channel image a strip of rows at a time (`gpgpu blur` on
+        a photograph): each strip's reference is blurred from the input rows it needs, so memory
+        stays a few strips, not float64 copies of the image. A strip's first and last rows count
+        as its border band; the verdict, one tolerance over both, is the whole image's."""
+        r, h = cell.p["radius"], image.shape[0]
+        worst: Check | None = None
+        for start in range(0, h, strip_rows):
+            stop = min(start + strip_rows, h)
+            # the input rows the strip needs, clamped at the image's edges as the blur clamps
+            rows = np.clip(np.arange(start - r, stop + r), 0, h - 1)
+            want = separable_reference(image[rows], weights64)[r: r + stop - start]
+            part = self.check(cell, {"image": image[start:stop], "weights64": weights64}, {"image": want},
+                              {"image": got[start:stop]}, context)
+            if not part.ok:
+                return Check(False, part.max_abs_err, part.rel_err, part.tolerance,
+                             f"rows {start}..{stop - 1}: {part.detail}")
+            if worst is None or part.max_abs_err / (part.tolerance or 1) > worst.max_abs_err / (worst.tolerance or 1):
+                worst = part
+        return worst or Check(True, 0.0, 0.0, 0.0, "empty image")
 
     def pictures(self, verified: list[dict]) -> list:
         from gpgpu.workloads.blur.pictures import pictures
@@ -204,6 +241,33 @@ class Blur(Workload):
         flops *= CHANNELS[pixel]
         stored = STORED_BYTES[pixel] * pixels
         return Traffic(bytes_read=stored, bytes_written=stored, flops=flops, kind="copy")
+
+
+def _region_errors(stored: np.ndarray, want: np.ndarray, r: int, rows: int = 256) -> tuple[float, float, float] | None:
+    """(interior max, border-band max, relative L2) of |stored - want|, a strip of rows at a time
+    (no float64 copy of the whole output); None when a pixel is not finite."""
+    h, w = want.shape[:2]
+    inner = border = squares = norm = 0.0
+    for start in range(0, h, rows):
+        got = stored[start:start + rows].astype(np.float64)
+        if not np.all(np.isfinite(got)):
+            return None
+        ref = want[start:start + rows]
+        err = np.abs(got - ref)
+        ys = np.arange(start, start + err.shape[0])
+        band_rows = (ys < r) | (ys >= h - r)
+        if w > 2 * r:
+            middle = err[~band_rows][:, r:w - r]
+            if middle.size:
+                inner = max(inner, float(middle.max()))
+            edges = np.concatenate([err[:, :r].reshape(-1), err[:, w - r:].reshape(-1), err[band_rows].reshape(-1)])
+        else:
+            edges = err.reshape(-1)
+        if edges.size:
+            border = max(border, float(edges.max()))
+        squares += float((err ** 2).sum())
+        norm += float((ref ** 2).sum())
+    return inner, border, math.sqrt(squares / max(norm, 1e-300))
 
 
 def own_traffic(cell: Cell) -> Traffic:

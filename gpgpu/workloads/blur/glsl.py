@@ -59,6 +59,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     strip = _strip_rows(cell)
     if cell.variant == "sliding-private":
         base["STRIP_ROWS"] = strip
+        device.require_loop(sliding_loop_iterations(cell.p["radius"], items, strip), "sliding-private's strip")
     programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
                 for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]
 
@@ -92,6 +93,13 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                       **({"strip_rows": strip} if cell.variant == "sliding-private" else {}),
                       },
     )
+
+
+def sliding_loop_iterations(radius: int, items: int, strip_rows: int) -> int:
+    """The iterations of sliding-private's row loop and the loops inside it (blur.comp): per
+    output row a window of taps + items - 1 loads, items row sums and items column sums of taps."""
+    taps = 2 * radius + 1
+    return strip_rows * (taps + items - 1 + 2 * items * taps + items)
 
 
 def _strip_rows(cell: Cell) -> int:

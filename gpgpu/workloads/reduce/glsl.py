@@ -35,6 +35,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     require_vector_width(cell, (4,), "GLSL vectors have at most 4 components")
     pl = plan(cell)
     ls = pl.local_size
+    device.require_loop(pl.items_per_thread, "the per-work-item loop")
     require_local_size(ls, info.max_work_group_size, "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
     require_local_size(ls, info.max_work_item_sizes[0], "GL_MAX_COMPUTE_WORK_GROUP_SIZE.x")
     atomic = _atomic_kind(cell, pl, info)
