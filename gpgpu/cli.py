@@ -60,9 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2",
                      help="override an axis in every sweep")
     run.add_argument("--db", default=None, help=f"results database (default {results.DEFAULT_DB})")
-    run.add_argument("--seed", type=int, default=1234)
+    run.add_argument("--seed", type=int, default=None, help="input seed (default 1234)")
     run.add_argument("--timeout", type=float, default=None, help="per-cell timeout in seconds")
     run.add_argument("--budget", type=float, default=None, help="timing budget per cell in seconds")
+    run.add_argument("--retry", action="store_true",
+                     help="with --resume: measure again the cells that crashed or timed out")
     run.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
                      help="continue an interrupted run, skipping the cells it already holds")
     run.add_argument("--no-ceilings", action="store_true", help="skip the per-device ceilings")
@@ -160,7 +162,20 @@ def cmd_devices(args, argv) -> int:
     return 0
 
 
+# what a resumed run takes from its stored plan, so naming it again could only contradict it
+RESUME_CONFLICTS = (("quick", "--quick"), ("matrix", "--matrix"), ("workload", "--workload"), ("variant", "--variant"),
+                    ("backend", "--backend"), ("set", "--set"), ("seed", "--seed"), ("budget", "--budget"),
+                    ("no_ceilings", "--no-ceilings"))
+
+
 def cmd_run(args, argv) -> int:
+    if args.resume:
+        given = [flag for name, flag in RESUME_CONFLICTS if getattr(args, name)]
+        if given:
+            raise GpgpuError(f"--resume replays the run's stored matrix, filters and settings; {', '.join(given)} "
+                             "would contradict them (drop them to resume, or start a new run; --device adds a device)")
+    elif args.retry:
+        raise GpgpuError("--retry measures again the crashed and timed-out cells of a run: use it with --resume")
     path = args.matrix or matrix_mod.preset("quick")
     matrix = matrix_mod.load(path)
     selection = matrix_mod.Selection(workloads=args.workload, variants=args.variant,
@@ -168,12 +183,22 @@ def cmd_run(args, argv) -> int:
                                      overrides=dict(parse_set_option(s) for s in args.set))
     measure = dict(matrix.measure)
     if args.budget is not None:
-        measure["budget_s"] = args.budget
+        measure["budget_s"] = matrix_mod.check_measure_value("--budget", "budget_s", args.budget)
+    if args.timeout is not None:
+        matrix_mod.check_measure_value("--timeout", "timeout_s", args.timeout)
     timeout = args.timeout if args.timeout is not None else measure.pop("timeout_s", 120.0)
     measure.pop("timeout_s", None)
     db = default_db(args)
     resume = _resume_id(args.resume, db) if args.resume else None
-    options = runner.RunOptions(database=db, seed=args.seed, measure=measure, timeout_s=timeout,
+    if resume is not None and args.retry:
+        again = results.Results(db)
+        try:
+            print(f"gpgpu: measuring {again.forget_cells(resume, ('crashed', 'timeout'))} crashed or timed-out cells "
+                  f"of run {resume} again", file=sys.stderr)
+        finally:
+            again.close()
+    options = runner.RunOptions(database=db, seed=1234 if args.seed is None else args.seed, measure=measure,
+                                timeout_s=timeout,
                                 kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings,
                                 fresh_ceilings=args.fresh_ceilings)
     if args.peers:

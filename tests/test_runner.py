@@ -133,7 +133,7 @@ def test_interrupt_keeps_measured_cells_and_resume_finishes(tmp_path):
     assert kept >= 2
     run = load(parse_run_ref(str(db)))
     assert run["status"] == "interrupted"
-    resumed = gpgpu(*args[3:], "--resume")
+    resumed = gpgpu("run", "--resume", "--db", str(db))  # the stored plan: nothing else to name
     assert resumed.returncode == 0, resumed.stderr
     final = load(parse_run_ref(str(db)))
     assert final["id"] == run["id"] and final["status"] == "complete"

@@ -77,11 +77,11 @@ for step in "${steps[@]}"; do
     *)
       name=$(basename "$step" .toml)
       db=$state/$name.sqlite
-      resume=()
-      if [ -f "$db" ]; then resume=(--resume); fi
-      echo "gpu-box: $step (${left} s left) ${resume[*]}"
-      timeout -s INT -k 20 "$left" python3 -m gpgpu run --matrix "$step" "${gpu_devices[@]}" --db "$db" \
-        "${resume[@]}" > "$state/$name.txt" 2>&1
+      source=(--matrix "$step")
+      if [ -f "$db" ]; then source=(--resume --retry); fi  # the stored plan, extended to new devices
+      echo "gpu-box: $step (${left} s left) ${source[*]}"
+      timeout -s INT -k 20 "$left" python3 -m gpgpu run "${source[@]}" "${gpu_devices[@]}" --db "$db" \
+        > "$state/$name.txt" 2>&1
       echo "gpu-box: $step exit $?"
       cp "$state/$name.txt" "$out/$name.txt"; tail -60 "$state/$name.txt" ;;
   esac

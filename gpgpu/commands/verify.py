@@ -57,6 +57,7 @@ def report(run: dict[str, Any], seed: int) -> tuple[str, bool]:
 def main(args, argv: list[str], out: TextIO,
          on_progress: Callable[[runner.Progress], None] | None = None) -> int:
     """Run the verification matrix; 0 when every cell verified or was skipped with a reason."""
+    matrix_mod.check_measure_value("--timeout", "timeout_s", args.timeout)
     seed = args.seed if args.seed is not None else fresh_seed()
     matrix = matrix_mod.load(matrix_mod.preset("quick" if args.quick else "verify"))
     for name in workloads.names():  # a workload the preset does not name yet: every variant, axis defaults

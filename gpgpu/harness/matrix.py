@@ -36,8 +36,17 @@ def _preset_dir() -> Path:
 
 PRESET_DIR = _preset_dir()
 SWEEP_KEYS = ("variants", "backends", "skip")
-MEASURE_KEYS = ("budget_s", "min_samples", "max_samples", "noise_target", "warmup", "timeout_s",
-                "end_to_end_budget_s")
+# [measure] keys: (number type, lowest valid value, whether the lowest itself is valid, meaning)
+MEASURE_RULES = {
+    "budget_s": (float, 0.0, True, "seconds of timing per cell"),
+    "min_samples": (int, 1, True, "samples before the noise target may stop a cell"),
+    "max_samples": (int, 1, True, "samples a cell takes at most"),
+    "noise_target": (float, 0.0, False, "the median's relative error that stops a cell"),
+    "warmup": (int, 0, True, "untimed launches before timing"),
+    "timeout_s": (float, 0.0, False, "seconds a cell may take before its worker is replaced"),
+    "end_to_end_budget_s": (float, 0.0, True, "seconds of end-to-end timing per cell"),
+}
+MEASURE_KEYS = tuple(MEASURE_RULES)
 
 
 @dataclass
@@ -74,12 +83,15 @@ def load(path: str | Path) -> Matrix:
     for key, value in data.items():
         if key == "measure":
             _check_keys(path, "[measure]", value, MEASURE_KEYS)
+            for name, raw in value.items():
+                check_measure_value(f"matrix file {path}: [measure] {name}", name, raw)
             matrix.measure = dict(value)
         elif key in workloads.names():
             sweeps = value if isinstance(value, list) else [value]
             for i, sweep in enumerate(sweeps, 1):
                 where = f"[[{key}]] #{i}"
                 _check_keys(path, where, sweep, SWEEP_KEYS + tuple(workloads.get(key).axes))
+                _check_sweep_values(f"matrix file {path}: {where}", sweep, workloads.get(key))
             matrix.sweeps[key] = [dict(s) for s in sweeps]
         else:
             raise GpgpuError(f"matrix file {path}: unknown table [{key}]; valid: measure, "
@@ -93,6 +105,33 @@ def _check_keys(path: Path, where: str, table: Any, valid: tuple[str, ...]) -> N
     for key in table:
         if key not in valid:
             raise GpgpuError(f"matrix file {path}: {where} has unknown key {key!r}; valid: {', '.join(valid)}")
+
+
+def check_measure_value(where: str, name: str, raw: Any) -> float | int:
+    """A [measure] value of the right type and range, or a one-line error naming what is valid
+    (`--timeout` and `--budget` on the command line go through here too)."""
+    kind, low, inclusive, meaning = MEASURE_RULES[name]
+    valid = f"{'an integer' if kind is int else 'a number'} {'>=' if inclusive else '>'} {low:g} ({meaning})"
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)) or (kind is int and not isinstance(raw, int)):
+        raise GpgpuError(f"{where} = {raw!r} is not valid; it takes {valid}")
+    if raw != raw or raw in (float("inf"),) or (raw < low if inclusive else raw <= low):
+        raise GpgpuError(f"{where} = {raw!r} is out of range; it takes {valid}")
+    return raw
+
+
+def _check_sweep_values(where: str, sweep: dict, spec) -> None:
+    """Lists where lists belong, a string reason for `skip`, and no empty axis list."""
+    for key in ("variants", "backends"):
+        value = sweep.get(key, [])
+        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            hint = f", e.g. {key} = [{value!r}]" if isinstance(value, str) else ""
+            raise GpgpuError(f"{where}: {key} = {value!r} must be a list of names{hint}")
+    if "skip" in sweep and not (isinstance(sweep["skip"], str) and sweep["skip"].strip()):
+        raise GpgpuError(f"{where}: skip = {sweep['skip']!r} must be a non-empty string saying why")
+    for axis in spec.axes:
+        if axis in sweep and isinstance(sweep[axis], list) and not sweep[axis]:
+            raise GpgpuError(f"{where}: axis {axis} has an empty list of values; give one or more, e.g. "
+                             f"{axis} = {list(spec.axes[axis].default)!r}")
 
 
 @dataclass

@@ -45,22 +45,66 @@ def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-class Results:
-    """A results database. Every write commits, so an interrupted run keeps what it measured."""
+class ResultsWriteError(GpgpuError):
+    """A write to the results database failed (a full disk, a read-only file): every cell
+    committed before it is kept, and the run can be resumed once the cause is gone."""
 
-    def __init__(self, path: str | Path = DEFAULT_DB):
+
+class Results:
+    """A results database. Every write commits, so an interrupted run keeps what it measured.
+    Opened read-only (`readonly=True`) by everything that only reads: a committed reference run
+    in a read-only checkout reads like any other."""
+
+    def __init__(self, path: str | Path = DEFAULT_DB, readonly: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path)
-        self.db.row_factory = sqlite3.Row
-        self._migrate()
+        self.readonly = readonly
+        try:
+            if not readonly:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            uri = f"file:{self.path.resolve()}?mode=ro" if readonly else f"file:{self.path.resolve()}"
+            self.db = sqlite3.connect(uri, uri=True)
+            self.db.row_factory = sqlite3.Row
+            self._migrate()
+        except OSError as exc:
+            raise GpgpuError(f"cannot create the results database {self.path}: {exc.strerror or exc}; "
+                             "name a writable place with --db") from None
+        except sqlite3.DatabaseError as exc:
+            raise GpgpuError(self._explain(exc)) from None
+
+    def _explain(self, exc: sqlite3.DatabaseError) -> str:
+        """One line naming the file, what went wrong and what to do."""
+        text = str(exc)
+        if "not a database" in text or "malformed" in text:
+            return (f"{self.path} is not a readable results database ({text}): it is damaged or another kind of "
+                    "file; move it away, or name another with --db")
+        if "readonly" in text or "unable to open" in text or "read-only" in text:
+            return f"{self.path} cannot be written ({text}): name a writable place with --db"
+        if "full" in text:
+            return (f"the disk holding {self.path} is full ({text}): every cell committed before is kept; free "
+                    "space and continue with --resume")
+        return f"{self.path}: {text}"
+
+    def _write(self, sql: str, params: tuple = ()) -> sqlite3.Cursor:
+        """Execute and commit one write; a failure leaves the earlier commits as they were."""
+        try:
+            cur = self.db.execute(sql, params)
+            self.db.commit()
+            return cur
+        except sqlite3.DatabaseError as exc:
+            try:
+                self.db.rollback()
+            except sqlite3.DatabaseError:
+                pass
+            raise ResultsWriteError(self._explain(exc)) from None
 
     def _migrate(self) -> None:
-        self.db.executescript(SCHEMA)
+        if not self.readonly:
+            self.db.executescript(SCHEMA)
         row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if row is None and self.readonly:
+            raise GpgpuError(f"{self.path} holds no results (no schema version): is it a gpgpu database?")
         if row is None:
-            self.db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-            self.db.commit()
+            self._write("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
         elif int(row[0]) != SCHEMA_VERSION:
             raise GpgpuError(f"{self.path} has results schema {row[0]}; this gpgpu reads {SCHEMA_VERSION}")
 
@@ -69,26 +113,26 @@ class Results:
 
     # ---- writing ---------------------------------------------------------------------------
     def start_run(self, command: str, seed: int, matrix: dict, provenance: dict) -> int:
-        cur = self.db.execute(
+        cur = self._write(
             "INSERT INTO runs (started, status, command, seed, matrix, provenance) VALUES (?,?,?,?,?,?)",
             (now(), "running", command, seed, json.dumps(matrix), json.dumps(provenance)))
-        self.db.commit()
         return int(cur.lastrowid)
 
     def update_matrix(self, run_id: int, matrix: dict) -> None:
         """Replace a run's stored matrix (a resume that extends the plan to a new device)."""
-        self.db.execute("UPDATE runs SET matrix=? WHERE id=?", (json.dumps(matrix), run_id))
-        self.db.commit()
+        self._write("UPDATE runs SET matrix=? WHERE id=?", (json.dumps(matrix), run_id))
+
+    def forget_cells(self, run_id: int, statuses: tuple[str, ...]) -> int:
+        """Delete a run's cells of these statuses (a resume then measures them again)."""
+        marks = ", ".join("?" for _ in statuses)
+        return self._write(f"DELETE FROM cells WHERE run_id=? AND status IN ({marks})", (run_id, *statuses)).rowcount
 
     def finish_run(self, run_id: int, status: str) -> None:
-        self.db.execute("UPDATE runs SET finished=?, status=? WHERE id=?", (now(), status, run_id))
-        self.db.commit()
+        self._write("UPDATE runs SET finished=?, status=? WHERE id=?", (now(), status, run_id))
 
     def add_device(self, run_id: int, info: dict) -> None:
-        self.db.execute(
-            "INSERT OR REPLACE INTO devices VALUES (?,?,?,?,?,?)",
-            (run_id, info["slug"], info["backend"], info["hardware"], info["fingerprint"], json.dumps(info)))
-        self.db.commit()
+        self._write("INSERT OR REPLACE INTO devices VALUES (?,?,?,?,?,?)",
+                    (run_id, info["slug"], info["backend"], info["hardware"], info["fingerprint"], json.dumps(info)))
 
     def add_cell(self, run_id: int, cell: Cell, record: dict, traffic: Traffic | None) -> None:
         verified = record["status"] == "verified"
@@ -116,8 +160,7 @@ class Results:
         }
         names = ", ".join(row)
         marks = ", ".join("?" for _ in row)
-        self.db.execute(f"INSERT OR REPLACE INTO cells ({names}) VALUES ({marks})", tuple(row.values()))
-        self.db.commit()
+        self._write(f"INSERT OR REPLACE INTO cells ({names}) VALUES ({marks})", tuple(row.values()))
 
     # ---- reading ---------------------------------------------------------------------------
     def run_ids(self) -> list[int]:
@@ -173,11 +216,13 @@ def parse_run_ref(text: str, default_db: str | Path = DEFAULT_DB) -> RunRef:
 def load(ref: RunRef) -> dict[str, Any]:
     if not ref.database.exists():
         raise GpgpuError(f"no results database at {ref.database} (run `gpgpu run` first)")
-    results = Results(ref.database)
+    results = Results(ref.database, readonly=True)
     try:
         ids = results.run_ids()
         if not ids:
             raise GpgpuError(f"{ref.database} holds no runs")
         return results.run(ref.run_id if ref.run_id is not None else ids[-1])
+    except sqlite3.DatabaseError as exc:  # damage past the header shows when the rows are read
+        raise GpgpuError(results._explain(exc)) from None
     finally:
         results.close()

@@ -14,7 +14,7 @@ from gpgpu.harness import ceiling_cache
 from gpgpu.harness import plan as plan_mod
 from gpgpu.harness import provenance
 from gpgpu.harness.matrix import Matrix, Selection, matches
-from gpgpu.harness.results import Results
+from gpgpu.harness.results import Results, ResultsWriteError
 from gpgpu.workloads.spec import Cell
 
 STARTUP_TIMEOUT_S = 300.0
@@ -135,6 +135,10 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
     a device it did not plan, expands its stored matrix and filters for that device."""
     found = discover()
     devices = available_devices(found)
+    for backend in selection.backends:  # asked for by name: say why it cannot run, not "no cells"
+        reason = (found.get(backend) or {}).get("reason")
+        if reason:
+            raise GpgpuError(f"backend {backend} is unavailable here: {reason}")
     results = Results(options.database)
     try:
         if options.resume is None:
@@ -157,7 +161,10 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
             _measure_all(results, run_id, todo, planned.skips, options, total, on_progress, fingerprints)
             status = "complete" if not _missing_devices(planned, devices) else "interrupted"
         finally:
-            results.finish_run(run_id, status)
+            try:
+                results.finish_run(run_id, status)
+            except ResultsWriteError:
+                pass  # the disk that failed the cell fails this too; the cells committed are kept
         return run_id
     finally:
         results.close()

@@ -45,6 +45,13 @@ inline void atomic_combine(volatile __global float* target, float value) {
     }
 }
 
+// The elements past the last whole vector (n not a multiple of the width): work-item 0 adds them.
+inline float scalar_tail(const __global float* x, const __global float* y, float value, size_t from,
+                         unsigned int n) {
+    for (size_t i = from; i < n; ++i) value = COMBINE(value, LOAD(i));
+    return value;
+}
+
 // Work-group tree with sequential addressing; the result is valid in work-item 0.
 inline float group_reduce(__local float* scratch, float value) {
     const int lid = get_local_id(0);
@@ -122,7 +129,7 @@ void reduce_coarse(const __global float* x, const __global float* y, __global fl
 // float4 loads: n4 = n / 4 vectors; the four lanes are four accumulators.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
 void reduce_vec4(const __global float* x, const __global float* y, __global float* out,
-                 const unsigned int n4) {
+                 const unsigned int n4, const unsigned int n) {
     __local float scratch[LOCAL_SIZE];
     const size_t gid = get_global_id(0), stride = get_global_size(0);
     float4 acc = (float4)(IDENTITY);
@@ -130,7 +137,8 @@ void reduce_vec4(const __global float* x, const __global float* y, __global floa
         const size_t i = ELEMENT(gid, k, stride);
         if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
-    const float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (gid == 0) value = scalar_tail(x, y, value, 4 * (size_t)n4, n);
     write_group_result(out, group_reduce(scratch, value));
 }
 
@@ -208,7 +216,7 @@ inline float horizontal(float4 v) { return horizontal4(v); }
 
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
 void reduce_private(const __global float* x, const __global float* y, __global float* partials,
-                    const unsigned int nv) {
+                    const unsigned int nv, const unsigned int n) {
     const size_t gid = get_global_id(0), stride = get_global_size(0);
     VTYPE acc0 = (VTYPE)(IDENTITY), acc1 = acc0, acc2 = acc0, acc3 = acc0;
     int k = 0;
@@ -228,5 +236,7 @@ void reduce_private(const __global float* x, const __global float* y, __global f
         const size_t i = ELEMENT(gid, k, stride);
         if (i < nv) acc0 = COMBINE(acc0, LOADV(i));
     }
-    partials[gid] = horizontal(COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3)));
+    float value = horizontal(COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3)));
+    if (gid == 0) value = scalar_tail(x, y, value, (size_t)VECTOR_WIDTH * nv, n);
+    partials[gid] = value;
 }

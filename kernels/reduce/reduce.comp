@@ -5,7 +5,8 @@
 // USE_SUBGROUPS (0 / 1), FLOAT_ATOMIC_ADD (1: atomicAdd(float) of GL_NV_shader_atomic_float,
 // 0: a compare-and-swap loop), and exactly one entry: KERNEL_ATOMIC, KERNEL_TREE, KERNEL_COARSE,
 // KERNEL_VEC4, KERNEL_SUBGROUP, KERNEL_PRIVATE or KERNEL_PARTIALS (pass 2 of the two-pass
-// variants). Uniforms: n (elements, or vec4s for KERNEL_VEC4 and KERNEL_PRIVATE) and group_count (the real number of
+// variants). Uniforms: n (elements, or whole vec4s for KERNEL_VEC4 and KERNEL_PRIVATE, which also
+// take n_total, the element count, for their scalar tail) and group_count (the real number of
 // work-groups: the host folds them into a 2-D dispatch, see flat_group()).
 // Bindings: 0 x (or the partials for KERNEL_PARTIALS), 1 y (dot only), 2 the output.
 
@@ -40,6 +41,19 @@ uniform uint group_count;
 #if defined(KERNEL_VEC4) || defined(KERNEL_PRIVATE)
 layout(std430, binding = 0) readonly buffer X { vec4 x[]; };
 layout(std430, binding = 1) readonly buffer Y { vec4 y[]; };
+// the same buffers as floats, for the elements past the last whole vec4 (n_total % 4 of them)
+layout(std430, binding = 3) readonly buffer XS { float xs[]; };
+layout(std430, binding = 4) readonly buffer YS { float ys[]; };
+uniform uint n_total;
+#if OP == 3
+#define LOAD_SCALAR(i) (xs[(i)] * ys[(i)])
+#else
+#define LOAD_SCALAR(i) (xs[(i)])
+#endif
+float scalar_tail(float value) {
+    for (uint i = 4u * n; i < n_total; ++i) value = COMBINE(value, LOAD_SCALAR(i));
+    return value;
+}
 #else
 layout(std430, binding = 0) readonly buffer X { float x[]; };
 layout(std430, binding = 1) readonly buffer Y { float y[]; };
@@ -179,6 +193,7 @@ void main() {
         if (i < n) acc = COMBINE(acc, LOAD(i));
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (gid == 0u) value = scalar_tail(value);
     write_group_result(group, group_reduce(value));
 }
 
@@ -209,7 +224,9 @@ void main() {
         if (i < n) acc0 = COMBINE(acc0, LOAD(i));
     }
     vec4 acc = COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3));
-    STORE(gid, COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w)));
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (gid == 0u) value = scalar_tail(value);
+    STORE(gid, value);
 }
 
 #elif defined(KERNEL_SUBGROUP)

@@ -233,11 +233,17 @@ def vec4_kernel(op: str):
     o = _Op(op)
     combine, identity, load4, code = o.combine, o.identity, o.load4, o.code
 
+    load = o.load
+
     @wp.kernel(module="unique", enable_backward=False)
     def reduce_vec4(x: wp.array[wp.vec4], y: wp.array[wp.vec4], out: wp.array[wp.float32],
-                    n4: int, local_size: int, stride: int, items: int, contiguous: int):
+                    n4: int, local_size: int, stride: int, items: int, contiguous: int,
+                    xs: wp.array[wp.float32], ys: wp.array[wp.float32], n: int):
         group, lane = wp.tid()
         value = wp.float32(identity)
+        if group == 0 and lane == 0:  # the elements past the last whole vec4
+            for i in range(4 * n4, n):
+                value = combine(value, load(xs, ys, i))
         for v in range(lane, local_size, wp.block_dim()):
             gid = group * local_size + v
             base = gid
@@ -307,9 +313,12 @@ def private_kernel(op: str):
     o = _Op(op)
     combine, identity, load4 = o.combine, o.identity, o.load4
 
+    load = o.load
+
     @wp.kernel(module="unique", enable_backward=False)
     def reduce_private(x: wp.array[wp.vec4], y: wp.array[wp.vec4], partials: wp.array[wp.float32],
-                       n4: int, stride: int, items: int, contiguous: int):
+                       n4: int, stride: int, items: int, contiguous: int,
+                       xs: wp.array[wp.float32], ys: wp.array[wp.float32], n: int):
         gid = wp.tid()
         base = gid
         step = stride
@@ -340,6 +349,10 @@ def private_kernel(op: str):
             if i < n4:
                 acc0 = combine(acc0, load4(x, y, i))
         acc = combine(combine(acc0, acc1), combine(acc2, acc3))
-        partials[gid] = combine(combine(acc[0], acc[1]), combine(acc[2], acc[3]))
+        value = combine(combine(acc[0], acc[1]), combine(acc[2], acc[3]))
+        if gid == 0:  # the elements past the last whole vec4
+            for i in range(4 * n4, n):
+                value = combine(value, load(xs, ys, i))
+        partials[gid] = value
 
     return reduce_private

@@ -30,7 +30,7 @@ STORED_BYTES = {"r32f": 4, "rgba32f": 16, "rgba8": 4}  # per pixel
 UINT8_TOLERANCE = 1.0  # 1 LSB: rounding of the last step differs per API
 
 AXES = [
-    Axis("size", "pow2", (1024,), minimum=2**6, maximum=2**13, help="image side in pixels (square)"),
+    Axis("size", "count", (1024,), minimum=1, maximum=2**13, help="image side in pixels (square, any side >= 1)"),
     Axis("radius", "int", (8,), minimum=1, maximum=32, help="taps per pass = 2 radius + 1; sigma = radius / 3"),
     Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
          help="normal: uniform [0, 1) image, Gaussian weights; integer: exact integer image and weights"),

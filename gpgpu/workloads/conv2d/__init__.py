@@ -44,7 +44,7 @@ MASK_MEMORY = ("constant", "global", "compile-time")
 SOBEL_X = np.array([[-1, 0, 1], [-2, 0, 2], [-1, 0, 1]], dtype=np.float64)
 
 AXES = [
-    Axis("size", "pow2", (1024,), minimum=2**6, maximum=2**13, help="image side in pixels (square)"),
+    Axis("size", "count", (1024,), minimum=1, maximum=2**13, help="image side in pixels (square, any side >= 1)"),
     Axis("mask", "str", ("sobel-x",), choices=MASKS,
          help="box3 / box5 (1/k^2), sobel-x / sobel-y (3 x 3), random5 (seeded uniform(-1, 1) 5 x 5)"),
     Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",

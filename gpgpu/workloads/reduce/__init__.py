@@ -20,7 +20,7 @@ OPS = ("sum", "min", "max", "dot")
 IDENTITY = {"sum": 0.0, "dot": 0.0, "min": math.inf, "max": -math.inf}
 
 AXES = [
-    Axis("n", "pow2", (2**20,), minimum=2**10, maximum=2**28, help="vector length"),
+    Axis("n", "count", (2**20,), minimum=1, maximum=2**28, help="vector length (any n >= 1)"),
     Axis("op", "str", ("sum",), choices=OPS),
     Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
          help="normal: mean-zero float32; integer: integer-valued, exact in any order"),

@@ -48,13 +48,14 @@ def plan(cell: Cell) -> Plan:
         return _two_pass(ls, groups, 1, 2, read)
     ipt = p["items_per_thread"]
     elements = n // vector_width(cell) if variant in ("vec4", "private") else n
+    tail = n - elements * vector_width(cell) if variant in ("vec4", "private") else 0  # work-item 0 adds these
     if variant == "private":
-        groups = math.ceil(math.ceil(elements / ipt) / ls)
+        groups = max(1, math.ceil(math.ceil(elements / ipt) / ls))  # one group at least: it adds the tail
         # four vector accumulators: each lane chain is ipt / 4 long; every work-item writes
-        pl = _two_pass(ls, groups * ls, ipt, math.ceil(ipt / 4) + 4 + vector_width(cell), read)
+        pl = _two_pass(ls, groups * ls, ipt, math.ceil(ipt / 4) + 4 + vector_width(cell) + tail, read)
         return Plan(ls, groups, ipt, pl.partials, pl.serial_chain, pl.own_traffic)
-    groups = math.ceil(math.ceil(elements / ipt) / ls)
-    per_thread_chain = ipt if variant == "vec4" else math.ceil(ipt / ACCUMULATORS) + ACCUMULATORS
+    groups = max(1, math.ceil(math.ceil(elements / ipt) / ls))  # one group at least: it adds the tail
+    per_thread_chain = ipt + tail if variant == "vec4" else math.ceil(ipt / ACCUMULATORS) + ACCUMULATORS
     if variant == "subgroup":
         per_thread_chain = ipt
     if p.get("finish") == "atomic":

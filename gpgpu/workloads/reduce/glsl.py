@@ -58,7 +58,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     target = partials if pl.partials else out
 
     def run() -> None:
-        pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target}, n=elements)
+        if cell.variant in VEC4_LOADS:  # whole vec4s at 0/1, the same buffers as floats at 3/4 (the tail)
+            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target, 3: x.arg, 4: y.arg}, n=elements,
+                           n_total=p["n"])
+        else:
+            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target}, n=elements)
         if finish is not None:
             device.barrier()  # pass 2 reads what pass 1 wrote
             finish.dispatch(1, {0: partials, 2: out}, n=pl.partials)

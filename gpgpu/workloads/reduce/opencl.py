@@ -42,7 +42,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
     elements = p["n"] // vector_width(cell)
     target = partials if pl.partials else out
-    args = (x.arg, y.arg, target, np.uint32(elements))
+    # the vector kernels take whole vectors and the float count (their tail is scalar)
+    tail = (np.uint32(p["n"]),) if cell.variant in ("vec4", "private") else ()
+    args = (x.arg, y.arg, target, np.uint32(elements), *tail)
     finish = built.kernel("reduce_partials") if pl.partials else None
     q = device.queue
 

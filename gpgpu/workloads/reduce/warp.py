@@ -111,25 +111,31 @@ def _pass1(cell: Cell, device, kernels, pl: Plan, x, y, out, partials) -> Any:
                 int(pl.partials == 0)]
         return device.launch(kernels.coarse_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
     if variant == "vec4":
-        x4, y4 = _vec4_views(device, x, y)
-        args = [x4, y4, partials, n // 4, ls, pl.global_size, pl.items_per_thread, contiguous]
+        x4, y4 = _vec4_views(device, x, y, n)
+        args = [x4, y4, partials, n // 4, ls, pl.global_size, pl.items_per_thread, contiguous, x.arg, y.arg, n]
         return device.launch(kernels.vec4_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
     if variant == "subgroup":
         args = [x.arg, y.arg, partials, n, ls, pl.global_size, pl.items_per_thread]
         return device.launch(kernels.subgroup_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
     if variant == "private":  # plain SIMT: no group combine, one partial per work-item
-        x4, y4 = _vec4_views(device, x, y)
-        args = [x4, y4, partials, n // 4, pl.global_size, pl.items_per_thread, contiguous]
+        x4, y4 = _vec4_views(device, x, y, n)
+        args = [x4, y4, partials, n // 4, pl.global_size, pl.items_per_thread, contiguous, x.arg, y.arg, n]
         return device.launch(kernels.private_kernel(op), pl.global_size, args, block_dim=ls)
     raise Skip(f"reduce/{variant} is not written for warp")
 
 
-def _vec4_views(device, x, y) -> tuple[Any, Any]:
-    """The float32 inputs reinterpreted as wp.vec4 (n / 4 of them), without a copy."""
+def _vec4_views(device, x, y, n: int) -> tuple[Any, Any]:
+    """The whole vec4s of the float32 inputs (n // 4 of them, at least one so the array is not
+    empty), without a copy; the kernels add the last n % 4 floats from the float arrays."""
     import warp as wp
 
-    x4 = device.view(x.arg, wp.vec4)
-    return x4, (device.view(y.arg, wp.vec4) if y is not x else x4)
+    whole = max(4 * (n // 4), 4) if n >= 4 else None
+
+    def view(a):
+        return device.view(a[:whole], wp.vec4) if whole else device.view(device.empty(4, np.float32), wp.vec4)
+
+    x4 = view(x.arg)
+    return x4, (view(y.arg) if y is not x else x4)
 
 
 def _group_chain(local_size: int, block_dim: int) -> int:
