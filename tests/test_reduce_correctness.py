@@ -1,6 +1,6 @@
 """reduce beyond the generated correctness matrix (tests/test_correctness.py): every kernel
-variant verifies somewhere, host-memory strategies verify or skip with a reason, and the two-pass
-tree is deterministic."""
+variant verifies somewhere, host-memory strategies verify or skip with a reason, the two-pass
+tree is deterministic, and the compensated sum earns its tight bound on cancelling data."""
 
 from __future__ import annotations
 
@@ -27,6 +27,7 @@ SHAPES = {
     "vec4": [{"local_size": 64, "items_per_thread": 8, "access": a} for a in ("strided", "contiguous")],
     "private": [{"local_size": 32, "items_per_thread": 16, "access": a, "vector_width": w}
                 for a in ("strided", "contiguous") for w in (4, 16)],
+    "compensated": [{"local_size": 64, "items_per_thread": 8, "access": a} for a in ("strided", "contiguous")],
     "library": [{}],
 }
 
@@ -81,3 +82,18 @@ def test_two_pass_tree_is_deterministic(devices):
             devices[slug].synchronize()
             values.append(launch.outputs()["result"].tobytes())
         assert values[0] == values[1], slug
+
+
+@pytest.mark.parametrize("access", ["strided", "contiguous"])
+def test_compensated_sum_is_accurate_where_plain_float32_is_not(devices, access):
+    """On cancelling data (pairs +-1e8 among values in [0, 1)) the plain sum's error is of the order
+    of the result itself, and only its loose sum|x| bound lets it pass; the compensated sum must
+    meet a bound hundreds of times tighter, and does, with an error far below the plain one's."""
+    n = 2**16
+    for slug in [s for s in devices if "compensated" in REDUCE.backend_variants(s.split(":")[0])]:
+        shape = {"local_size": 64, "items_per_thread": 8, "access": access}
+        plain = run_cell(devices, slug, "coarsened", {"n": n, "op": "sum", "data": "cancelling", **shape})
+        kahan = run_cell(devices, slug, "compensated", {"n": n, "op": "sum", "data": "cancelling", **shape})
+        assert plain["status"] == kahan["status"] == "verified", (slug, plain["reason"], kahan["reason"])
+        assert kahan["check"]["tolerance"] * 100 < plain["check"]["tolerance"], slug
+        assert kahan["check"]["max_abs_err"] * 1000 < plain["check"]["max_abs_err"], slug

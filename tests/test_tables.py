@@ -43,3 +43,24 @@ def test_blur_pivot_is_variant_by_radius_per_device():
     assert "opencl:x:y: blur GB/s" in text and "radius=1" in text and "radius=8" in text
     local = next(line for line in text.splitlines() if line.startswith("separable-local"))
     assert local.split()[1:] == ["4", "3"]  # the best group wins each column
+
+
+def test_accuracy_table_lists_the_cancelling_cells_error_beside_bound():
+    from gpgpu.readout.tables import accuracy_tables
+
+    def checked(variant, data, err, bound):
+        c = cell("opencl:x:y", variant, "strided", 1.0)
+        c["params"] = {"n": 2**18, "op": "sum", "data": data, "local_size": 64}
+        return {**c, "detail": {"check": {"ok": True, "max_abs_err": err, "rel_err": err / 6e4, "tolerance": bound}}}
+
+    run = {"devices": {}, "cells": [checked("coarsened", "cancelling", 5.7e4, 2.5e7),
+                                    checked("compensated", "cancelling", 2.16e-3, 3.6e3),
+                                    checked("coarsened", "normal", 1e-3, 2.0)]}
+    [text] = accuracy_tables(run)
+    lines = text.splitlines()
+    assert "data=cancelling" in lines[0]
+    rows = [line for line in lines if line.startswith("opencl:x:y")]
+    assert len(rows) == 2  # the normal-data cell is not an accuracy case
+    assert "compensated" in rows[0] and "0.00216" in rows[0] and "3.6e+03" in rows[0]
+    assert "coarsened" in rows[1] and "5.7e+04" in rows[1]
+    assert accuracy_tables({"devices": {}, "cells": [checked("coarsened", "normal", 1e-3, 2.0)]}) == []

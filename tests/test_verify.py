@@ -11,9 +11,9 @@ from gpgpu.workloads.spec import Cell
 REDUCE = get("reduce")
 
 
-def cell(op="sum", data="normal", n=2**12):
+def cell(op="sum", data="normal", n=2**12, variant="tree-local"):
     params = {"n": n, "op": op, "data": data, "host_memory": "copy"}
-    return Cell("reduce", "tree-local", "test:dev", tuple(params.items()))
+    return Cell("reduce", variant, "test:dev", tuple(params.items()))
 
 
 def check(c, value, chain=None):
@@ -73,3 +73,22 @@ def test_tolerance_grows_with_the_serial_chain():
     long, _ = check(c, lambda i, r: r["result"], chain=4096)
     assert long.tolerance > short.tolerance > 0
     assert math.isclose(long.tolerance / short.tolerance, (12 + 4096 + 2) / (12 + 16 + 2), rel_tol=0.01)
+
+
+def test_compensated_bound_is_tight_and_a_plain_float32_sum_fails_it():
+    """Cancelling data: float32 np.cumsum (a plain serial sum) is within the plain bound but not the
+    compensated one; the exactly rounded sum passes both."""
+    plain_cell, kahan_cell = cell(data="cancelling", n=2**14), cell(data="cancelling", n=2**14, variant="compensated")
+    serial = lambda i, r: np.cumsum(i["x"], dtype=np.float32)[-1]  # noqa: E731
+    exact = lambda i, r: np.float32(r["result"])  # noqa: E731
+    plain, _ = check(plain_cell, serial, chain=2**14)
+    assert plain.ok and plain.max_abs_err > 100
+    loose, _ = check(kahan_cell, serial, chain=64)
+    assert not loose.ok
+    tight, ref = check(kahan_cell, exact, chain=64)
+    assert tight.ok and tight.tolerance < 1e-3 * plain.tolerance
+
+
+def test_cancelling_data_cancels():
+    x = REDUCE.make_inputs({"n": 1000, "op": "sum", "data": "cancelling"}, np.random.default_rng(0))["x"]
+    assert np.abs(x).max() > 1e7 and 0 < math.fsum(x) < 1000  # the big ones cancel, the small remain

@@ -35,6 +35,7 @@ def render(headers: list[str], rows: Iterable[list[Any]], wrap: tuple[int, ...] 
     """A borderless table; the columns in `wrap` fold onto more lines when the width is short."""
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     table = Table(box=None, pad_edge=False, show_edge=False, header_style="bold", collapse_padding=True)
     for i, header in enumerate(headers):
@@ -43,7 +44,8 @@ def render(headers: list[str], rows: Iterable[list[Any]], wrap: tuple[int, ...] 
         else:
             table.add_column(header, no_wrap=True, min_width=len(header))
     for row in rows:
-        table.add_row(*("" if v is None else str(v) for v in row))
+        # plain Text: a device named opencl:x:y or a reason with [brackets] is neither emoji nor markup
+        table.add_row(*(Text("" if v is None else str(v)) for v in row))
     buffer = io.StringIO()
     Console(file=buffer, width=width or output_width(), color_system=None, highlight=False,
             soft_wrap=False).print(table)
@@ -219,6 +221,25 @@ def contrast_table(run: dict[str, Any], workload: str, axis: str, where: dict[st
     chosen = " ".join(f"{k}={v}" for k, v in where.items())
     return render(["device", size_axis, f"fastest {workload} {chosen} (variant, {axis})".replace("  ", " "),
                    "rate", "% ceiling", f"fastest with another {axis}", "its rate"], rows, wrap=(2, 5))
+
+
+def accuracy_tables(run: dict[str, Any]) -> list[str]:
+    """Per workload that names cells by their accuracy (reduce: data=cancelling), each checked
+    cell's error beside its bound, most accurate first."""
+    from gpgpu.readout.accuracy import accuracy_rows
+
+    blocks: dict[str, list] = {}
+    for r in accuracy_rows(run):
+        blocks.setdefault(r.workload, []).append(
+            [r.device, r.variant, r.problem, f"{r.max_abs_err:.3g}", f"{r.rel_err:.2g}", f"{r.tolerance:.3g}",
+             r.status, r.settings])
+    out = []
+    for workload, rows in blocks.items():
+        where = " ".join(f"{k}={v}" for k, v in (specs.readout(run, workload).get("accuracy_where") or {}).items())
+        out.append(f"{workload} accuracy on {where} (error against the float64 reference; each variant's own bound)\n"
+                   + render(["device", "variant", "problem", "max abs err", "rel err", "bound", "status", "settings"],
+                            rows, wrap=(7,)))
+    return out
 
 
 def _winner(cell: dict[str, Any], axis: str, launch: tuple[str, ...]) -> str:

@@ -138,6 +138,8 @@ class Readout:
     contrast_where: the cells the contrast is drawn from (axis -> value), at the largest problem
     headline:       the figure a cell is judged by first: "rate" (GB/s or GFLOP/s by its traffic
                     kind) or a workload's own unit from `Workload.figures`
+    accuracy_where: cells whose error is the story (axis -> value; reduce: data=cancelling): the
+                    run and the report list each one's error beside its tolerance
     """
 
     pivots: tuple[str, ...] = ()
@@ -145,10 +147,12 @@ class Readout:
     contrast: str | None = None
     contrast_where: dict[str, Any] = field(default_factory=dict)
     headline: str = "rate"
+    accuracy_where: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         return {"pivots": list(self.pivots), "table_pivot": self.table_pivot, "contrast": self.contrast,
-                "contrast_where": dict(self.contrast_where), "headline": self.headline}
+                "contrast_where": dict(self.contrast_where), "headline": self.headline,
+                "accuracy_where": dict(self.accuracy_where)}
 
 
 class Workload:

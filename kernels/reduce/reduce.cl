@@ -240,3 +240,54 @@ void reduce_private(const __global float* x, const __global float* y, __global f
     if (gid == 0) value = scalar_tail(x, y, value, (size_t)VECTOR_WIDTH * nv, n);
     partials[gid] = value;
 }
+
+// ---- compensated sum (Ogita, Rump & Oishi 2005, "Sum2") ---------------------------------------
+// Every addition is Knuth's error-free TwoSum: s + e equals a + b exactly. The rounding errors
+// are summed apart and added at the end, so cancellation loses nothing the errors can carry.
+// Only additions: no contraction to FMA can change them.
+inline float2 two_sum(float a, float b) {
+    const float s = a + b;
+    const float z = s - a;
+    return (float2)(s, (a - (s - z)) + (b - z));
+}
+
+// Pass 1: each work-item folds its items into (sum, error), one pair per work-item.
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_compensated(const __global float* x, const __global float* y, __global float2* pairs,
+                        const unsigned int n) {
+    const size_t gid = get_global_id(0), stride = get_global_size(0);
+    float sum = 0.0f, err = 0.0f;
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        const size_t i = ELEMENT(gid, k, stride);
+        if (i < n) {
+            const float2 t = two_sum(sum, LOAD(i));
+            sum = t.x;
+            err += t.y;
+        }
+    }
+    pairs[gid] = (float2)(sum, err);
+}
+
+// Pass 2: one work-group folds the pairs, sums by TwoSum and errors apart, then sum + error.
+__kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
+void reduce_compensated_pairs(const __global float2* pairs, __global float* out, const unsigned int m) {
+    __local float2 scratch[LOCAL_SIZE];
+    const int lid = get_local_id(0);
+    float sum = 0.0f, err = 0.0f;
+    for (unsigned int i = lid; i < m; i += LOCAL_SIZE) {
+        const float2 t = two_sum(sum, pairs[i].x);
+        sum = t.x;
+        err += t.y + pairs[i].y;
+    }
+    scratch[lid] = (float2)(sum, err);
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int stride = TREE_TOP / 2; stride > 0; stride >>= 1) {
+        if (lid < stride && lid + stride < LOCAL_SIZE) {
+            const float2 a = scratch[lid], b = scratch[lid + stride];
+            const float2 t = two_sum(a.x, b.x);
+            scratch[lid] = (float2)(t.x, a.y + b.y + t.y);
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+    if (lid == 0) out[0] = scratch[0].x + scratch[0].y;
+}

@@ -148,6 +148,62 @@ void main() {
     if (gl_LocalInvocationID.x == 0u) STORE(group, total);
 }
 
+#elif defined(KERNEL_COMPENSATED) || defined(KERNEL_COMPENSATED_PAIRS)
+// Compensated sum (Ogita, Rump & Oishi 2005, "Sum2"), as reduce.cl: Knuth's TwoSum on every
+// addition, the errors summed apart. `precise` keeps the compiler from simplifying the TwoSum
+// algebra away. Pass 1 writes one (sum, error) pair per invocation to binding 5; pass 2 folds
+// them (binding 5 in, binding 2 the result).
+layout(std430, binding = 5) buffer Pairs { vec2 pairs[]; };
+vec2 two_sum(float a, float b) {
+    precise float s = a + b;
+    precise float z = s - a;
+    precise float e = (a - (s - z)) + (b - z);
+    return vec2(s, e);
+}
+#if defined(KERNEL_COMPENSATED)
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
+    uint stride = group_count * uint(LOCAL_SIZE);
+    precise float sum = 0.0, err = 0.0;
+    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+        uint i = ELEMENT(gid, k, stride);
+        if (i < n) {
+            vec2 t = two_sum(sum, LOAD(i));
+            sum = t.x;
+            err += t.y;
+        }
+    }
+    pairs[gid] = vec2(sum, err);
+}
+#else
+shared vec2 pair_scratch[LOCAL_SIZE];
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    precise float sum = 0.0, err = 0.0;
+    for (uint i = lid; i < n; i += uint(LOCAL_SIZE)) {
+        vec2 t = two_sum(sum, pairs[i].x);
+        sum = t.x;
+        err += t.y + pairs[i].y;
+    }
+    pair_scratch[lid] = vec2(sum, err);
+    memoryBarrierShared();
+    barrier();
+    for (uint stride = uint(TREE_TOP) / 2u; stride > 0u; stride >>= 1) {
+        if (lid < stride && lid + stride < uint(LOCAL_SIZE)) {
+            vec2 a = pair_scratch[lid], b = pair_scratch[lid + stride];
+            vec2 t = two_sum(a.x, b.x);
+            precise float e = a.y + b.y + t.y;
+            pair_scratch[lid] = vec2(t.x, e);
+        }
+        memoryBarrierShared();
+        barrier();
+    }
+    if (lid == 0u) STORE(0, pair_scratch[0].x + pair_scratch[0].y);
+}
+#endif
+
 #elif defined(KERNEL_PARTIALS)
 // Pass 2 of every two-pass variant: one work-group folds the n partials (dot is a sum now).
 void main() {

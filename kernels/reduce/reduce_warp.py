@@ -356,3 +356,54 @@ def private_kernel(op: str):
         partials[gid] = value
 
     return reduce_private
+
+
+@wp.func
+def two_sum(a: wp.float32, b: wp.float32) -> wp.vec2:
+    """Knuth's error-free TwoSum: (s, e) with s + e == a + b exactly (only additions: nothing
+    for a compiler to contract)."""
+    s = a + b
+    z = s - a
+    return wp.vec2(s, (a - (s - z)) + (b - z))
+
+
+@wp.kernel(enable_backward=False)
+def reduce_compensated(x: wp.array[wp.float32], pairs: wp.array[wp.vec2], n: int, stride: int, items: int,
+                       contiguous: int):
+    """Compensated sum (Ogita, Rump & Oishi 2005, "Sum2"), pass 1 as reduce.cl: each work-item
+    folds its items by TwoSum into (sum, error)."""
+    gid = wp.tid()
+    base = gid
+    step = stride
+    if contiguous != 0:
+        base = gid * items
+        step = 1
+    total = wp.float32(0.0)
+    err = wp.float32(0.0)
+    for k in range(items):
+        i = base + k * step
+        if i < n:
+            t = two_sum(total, x[i])
+            total = t[0]
+            err += t[1]
+    pairs[gid] = wp.vec2(total, err)
+
+
+@wp.kernel(enable_backward=False)
+def fold_compensated_pairs(pairs: wp.array[wp.vec2], m: int, half: int):
+    """One level of pass 2, in place: pair i takes in pair i + half (half = ceil(m / 2)), sums by
+    TwoSum and errors added. Threads write below m - half <= half and read their own index and
+    one at or above half, which nobody writes, so the level needs no barrier; log2 levels in all
+    (Warp's tile reductions cannot carry the error terms)."""
+    i = wp.tid()
+    a = pairs[i]
+    b = pairs[i + half]
+    t = two_sum(a[0], b[0])
+    pairs[i] = wp.vec2(t[0], (a[1] + b[1]) + t[1])
+
+
+@wp.kernel(enable_backward=False)
+def finish_compensated(pairs: wp.array[wp.vec2], out: wp.array[wp.float32]):
+    """The last pair's sum with its error added back."""
+    p = pairs[0]
+    out[0] = p[0] + p[1]

@@ -18,7 +18,7 @@ def build(run: dict[str, Any], baseline: dict[str, Any] | None = None) -> Docume
     names = _Names()
     doc = Document(f"gpgpu report: run {run['id']} ({run['status']})")
     doc.sections = [summary(run), rooflines(run, names), occupancy(run, names), backends(run, names),
-                    memory(run), correctness(run), *workload_pictures(run, names)]
+                    memory(run), correctness(run), accuracy(run), *workload_pictures(run, names)]
     if baseline is not None:
         doc.sections.append(baseline_section(run, baseline))
     doc.sections.append(timer_checks(run))
@@ -257,6 +257,25 @@ def correctness(run: dict[str, Any]) -> Section:
                           [[why, n, ", ".join(devices)] for why, n, devices in check.skipped],
                           caption="skipped cells, grouped by reason", numeric=(1,)))
     return section
+
+
+def accuracy(run: dict[str, Any]) -> Section | None:
+    """The cells a workload names by their accuracy (reduce: data=cancelling): error beside bound."""
+    from gpgpu.readout.accuracy import accuracy_rows
+
+    rows = accuracy_rows(run)
+    if not rows:
+        return None
+    section = Section("Accuracy").add(Text(
+        "Cells whose error is the point (a workload's accuracy cases, such as a sum whose terms cancel): "
+        "each one's largest error against the float64 reference beside the bound it was checked against. "
+        "A plain float32 sum passes its bound, which grows with sum|x|, with an error near the result itself; "
+        "a compensated sum must pass a bound hundreds of times tighter."))
+    return section.add(Table(
+        ["device", "cell", "problem", "max abs err", "rel err", "bound", "status"],
+        [[r.device, f"{r.workload}/{r.variant}", r.problem, num(r.max_abs_err), num(r.rel_err, 2), num(r.tolerance),
+          r.status] for r in rows],
+        caption="error against the reference, most accurate first within each problem", numeric=(3, 4, 5)))
 
 
 def workload_pictures(run: dict[str, Any], names: _Names) -> list[Section]:

@@ -22,8 +22,9 @@ IDENTITY = {"sum": 0.0, "dot": 0.0, "min": math.inf, "max": -math.inf}
 AXES = [
     Axis("n", "count", (2**20,), minimum=1, maximum=2**28, help="vector length (any n >= 1)"),
     Axis("op", "str", ("sum",), choices=OPS),
-    Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
-         help="normal: mean-zero float32; integer: integer-valued, exact in any order"),
+    Axis("data", "str", ("normal",), choices=("normal", "integer", "cancelling"), role="data",
+         help="normal: mean-zero float32; integer: integer-valued, exact in any order; cancelling: "
+              "pairs +b, -b of b ~ 1e8 among values in [0, 1), which a plain float32 sum loses"),
     host_memory_axis(),
     Axis("local_size", "int", (256,), minimum=1, maximum=1024, role="launch", help="work-group size"),
     Axis("items_per_thread", "int", (16,), minimum=1, maximum=65536, role="launch"),
@@ -49,6 +50,9 @@ VARIANTS = [
     Variant("private", "vector loads into private accumulators only (no local memory, no "
             "barriers), one partial per work-item; two passes",
             ("local_size", "items_per_thread", "access", "vector_width")),
+    Variant("compensated", "every addition an error-free TwoSum, the rounding errors summed apart and "
+            "added at the end (Ogita, Rump & Oishi's Sum2), per work-item then across them; sums only",
+            ("local_size", "items_per_thread", "access"), traits=frozenset({"compensated"})),
     Variant("library", "the library call: numpy, jnp, cupy (CUB), Warp's array_sum (CUB)",
             baseline=True),
 ]
@@ -57,13 +61,15 @@ VARIANTS = [
 class Reduce(Workload):
     def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
         n, op = params["n"], params["op"]
-        if params["data"] == "normal":
+        if params["data"] in ("normal", "cancelling"):
             draw = lambda: rng.standard_normal(n, dtype=np.float32)  # noqa: E731
         else:
             bound = integer_bound(n, op)
             if bound < 1:
                 raise Skip(f"integer-exact {op} needs n * max|x| < 2^24; n={n} is too long")
             draw = lambda: rng.integers(-bound, bound + 1, n).astype(np.float32)  # noqa: E731
+        if params["data"] == "cancelling":
+            draw = lambda: cancelling(n, rng)  # noqa: E731
         inputs = {"x": draw()}
         if op == "dot":
             inputs["y"] = draw()
@@ -101,7 +107,15 @@ class Reduce(Workload):
             ok = math.isfinite(value) and value == want32
             return Check(ok, err, rel, 0.0, "bit-exact" if ok else f"got {value!r}, want {want32!r}")
         chain = (context or {}).get("serial_chain", p["n"])
-        tol = (math.ceil(math.log2(p["n"])) + chain + 2) * 2.0**-24 * reference["magnitude"]
+        if self.trait(cell, "compensated"):
+            # Sum2's bound (Ogita, Rump & Oishi 2005, Prop. 4.5): |res - s| <= u|s| + gamma_k^2 sum|x|,
+            # k the longest chain of TwoSums; u|s| again for the last rounding of sum + error
+            unit = 2.0**-24
+            gamma = chain * unit / (1 - chain * unit)
+            tol = 2 * unit * abs(want) + gamma**2 * reference["magnitude"]
+            ok = math.isfinite(value) and err <= tol
+            return Check(ok, err, rel, tol, f"compensated, chain {chain}")
+        tol = (math.ceil(math.log2(max(p["n"], 2))) + chain + 2) * 2.0**-24 * reference["magnitude"]
         tol += abs(want) * 2.0**-24  # the float32 rounding of the result itself
         ok = math.isfinite(value) and err <= tol
         return Check(ok, err, rel, tol, f"serial chain {chain}")
@@ -109,6 +123,19 @@ class Reduce(Workload):
     def traffic(self, cell: Cell) -> Traffic:
         n, vectors = cell.p["n"], 2 if cell.p["op"] == "dot" else 1
         return Traffic(bytes_read=4 * n * vectors, bytes_written=4, flops=n * vectors, kind="read")
+
+
+def cancelling(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Values in [0, 1) with pairs +b, -b (b ~ 1e8) at random places: the b cancel exactly, but a
+    plain float32 sum drops the small values into the big ones' rounding (ulp(1e8) = 8). Random
+    places rather than a fixed period, so that no stride of a strided walk sees only big values."""
+    x = rng.random(n, dtype=np.float32)
+    pairs = n // 4
+    big = (rng.random(pairs) * 1e8 + 0.5e8).astype(np.float32)
+    places = rng.permutation(n)[: 2 * pairs]
+    x[places[:pairs]] = big
+    x[places[pairs:]] = -big
+    return x
 
 
 def integer_bound(n: int, op: str) -> int:
@@ -124,6 +151,7 @@ WORKLOAD = Reduce(
     problem_axes=("n", "op", "data", "host_memory"),
     variants=VARIANTS,
     input_axes=("n", "op", "data"),
-    readout=Readout(pivots=("access", "finish", "vector_width"), contrast="access", contrast_where={"op": "sum"}),
+    readout=Readout(pivots=("access", "finish", "vector_width"), contrast="access", contrast_where={"op": "sum"},
+                    accuracy_where={"data": "cancelling"}),
     order=10,
 )

@@ -47,6 +47,11 @@ def plan(cell: Cell) -> Plan:
         groups = math.ceil(n / (2 * ls))
         return _two_pass(ls, groups, 1, 2, read)
     ipt = p["items_per_thread"]
+    if variant == "compensated":  # one (sum, error) pair per work-item, folded by one group
+        groups = max(1, math.ceil(math.ceil(n / ipt) / ls))
+        pairs = groups * ls
+        chain = ipt + math.ceil(pairs / ls) + math.ceil(math.log2(max(ls, 2)))
+        return Plan(ls, groups, ipt, pairs, chain, Traffic(read + 16 * pairs, 4))
     elements = n // vector_width(cell) if variant in ("vec4", "private") else n
     tail = n - elements * vector_width(cell) if variant in ("vec4", "private") else 0  # work-item 0 adds these
     if variant == "private":
@@ -94,3 +99,11 @@ def defines(cell: Cell, pl: Plan, use_subgroups: int = 0) -> dict[str, int]:
         "USE_SUBGROUPS": int(use_subgroups),
         "VECTOR_WIDTH": vector_width(cell) if cell.variant == "private" else 4,
     }
+
+
+def require_compensable(cell: Cell) -> None:
+    """The compensated variant sums: min and max are exact already, and a dot product's own
+    rounding of each product would need TwoProduct, which it does not do."""
+    if cell.variant == "compensated" and cell.p["op"] != "sum":
+        raise Skip(f"compensated sums only (op={cell.p['op']}: min and max are exact, a dot product's "
+                   "products would need TwoProduct)")

@@ -12,6 +12,7 @@ from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
     plan,
+    require_compensable,
     require_vector_width,
 )
 from gpgpu.workloads.reduce.host import kernel_launch
@@ -19,7 +20,9 @@ from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.comp"
 PASS1 = {"atomic": "KERNEL_ATOMIC", "tree-local": "KERNEL_TREE", "coarsened": "KERNEL_COARSE",
-         "vec4": "KERNEL_VEC4", "subgroup": "KERNEL_SUBGROUP", "private": "KERNEL_PRIVATE"}
+         "vec4": "KERNEL_VEC4", "subgroup": "KERNEL_SUBGROUP", "private": "KERNEL_PRIVATE",
+         "compensated": "KERNEL_COMPENSATED"}
+PAIRS = 5  # the (sum, error) pairs of the compensated variant
 VEC4_LOADS = ("vec4", "private")  # n arrives as a count of vec4s
 NO_SHARED = ("atomic", "private")
 NATIVE_ADD = "atomicAdd(float) (GL_NV_shader_atomic_float)"
@@ -33,6 +36,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     if use_subgroups and not info.features.get("subgroups"):
         raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")
     require_vector_width(cell, (4,), "GLSL vectors have at most 4 components")
+    require_compensable(cell)
     pl = plan(cell)
     ls = pl.local_size
     device.require_loop(pl.items_per_thread, "the per-work-item loop")
@@ -43,16 +47,18 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     shared = 0 if cell.variant in NO_SHARED else 4 * pl.local_size  # scratch[LOCAL_SIZE]
     pass1 = device.build(KERNEL_FILE, {**base, PASS1[cell.variant]: 1,
                                        "FLOAT_ATOMIC_ADD": int(atomic == NATIVE_ADD)}, shared)
-    finish = (device.build(KERNEL_FILE, {**base, "KERNEL_PARTIALS": 1, "FLOAT_ATOMIC_ADD": 0},
+    pass2 = "KERNEL_COMPENSATED_PAIRS" if cell.variant == "compensated" else "KERNEL_PARTIALS"
+    finish = (device.build(KERNEL_FILE, {**base, pass2: 1, "FLOAT_ATOMIC_ADD": 0},
                            4 * pl.local_size) if pl.partials else None)
     grid = device.grid(pl.groups)  # a launch the device cannot take is a skip, here
 
     x = device.input_buffer(inputs["x"], p["host_memory"])
     y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
     out = device.empty(1, np.float32)
-    partials = device.empty(max(pl.partials, 1), np.float32)
+    pair_floats = 2 if cell.variant == "compensated" else 1  # (sum, error) pairs
+    partials = device.empty(max(pl.partials, 1) * pair_floats, np.float32)
     device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
-    device.fill(partials, np.nan, max(pl.partials, 1))
+    device.fill(partials, np.nan, max(pl.partials, 1) * pair_floats)
 
     elements = p["n"] // 4 if cell.variant in VEC4_LOADS else p["n"]
     target = partials if pl.partials else out
@@ -61,11 +67,13 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         if cell.variant in VEC4_LOADS:  # whole vec4s at 0/1, the same buffers as floats at 3/4 (the tail)
             pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target, 3: x.arg, 4: y.arg}, n=elements,
                            n_total=p["n"])
+        elif cell.variant == "compensated":
+            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, PAIRS: partials}, n=elements)
         else:
             pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target}, n=elements)
         if finish is not None:
             device.barrier()  # pass 2 reads what pass 1 wrote
-            finish.dispatch(1, {0: partials, 2: out}, n=pl.partials)
+            finish.dispatch(1, {0: partials, 2: out, PAIRS: partials}, n=pl.partials)
 
     report = device.kernel_report(pass1)
     return kernel_launch(device, cell, pl, x, y, out, run,

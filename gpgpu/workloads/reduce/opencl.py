@@ -11,6 +11,7 @@ from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
     plan,
+    require_compensable,
     require_vector_width,
     vector_width,
 )
@@ -19,7 +20,9 @@ from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "reduce/reduce.cl"
 PASS1 = {"atomic": "reduce_atomic", "tree-local": "reduce_tree", "coarsened": "reduce_coarse",
-         "vec4": "reduce_vec4", "subgroup": "reduce_subgroup", "private": "reduce_private"}
+         "vec4": "reduce_vec4", "subgroup": "reduce_subgroup", "private": "reduce_private",
+         "compensated": "reduce_compensated"}
+PASS2 = {"compensated": "reduce_compensated_pairs"}  # the others fold plain partials
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -33,19 +36,21 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     report = device.kernel_report(built, PASS1[cell.variant])
     require_local_size(pl.local_size, report["max_work_group_size"], "this kernel's work-group limit")
 
+    require_compensable(cell)
     x = device.input_buffer(inputs["x"], p["host_memory"])
     y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
     out = device.empty(1, np.float32)
-    partials = device.empty(max(pl.partials, 1), np.float32)
+    pair_floats = 2 if cell.variant == "compensated" else 1  # (sum, error) pairs
+    partials = device.empty(max(pl.partials, 1) * pair_floats, np.float32)
     device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
-    device.fill(partials, np.nan, max(pl.partials, 1))
+    device.fill(partials, np.nan, max(pl.partials, 1) * pair_floats)
 
     elements = p["n"] // vector_width(cell)
     target = partials if pl.partials else out
     # the vector kernels take whole vectors and the float count (their tail is scalar)
     tail = (np.uint32(p["n"]),) if cell.variant in ("vec4", "private") else ()
     args = (x.arg, y.arg, target, np.uint32(elements), *tail)
-    finish = built.kernel("reduce_partials") if pl.partials else None
+    finish = built.kernel(PASS2.get(cell.variant, "reduce_partials")) if pl.partials else None
     q = device.queue
 
     def run():

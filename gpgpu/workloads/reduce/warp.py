@@ -16,7 +16,7 @@ import numpy as np
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
-from gpgpu.workloads.reduce.geometry import Plan, plan, require_vector_width
+from gpgpu.workloads.reduce.geometry import Plan, plan, require_compensable, require_vector_width
 from gpgpu.workloads.reduce.host import end_to_end, kernel_launch
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
@@ -31,17 +31,26 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     _check_device(cell, device)
     # wider wp.types.vector loads are expressible but not written yet: an honest skip
     require_vector_width(cell, (4,), "the Warp kernel is written for wp.vec4 loads only")
+    require_compensable(cell)
     pl = plan(cell)
     if cell.variant == "tree-local" and p["op"] in ("min", "max") and p["n"] < pl.local_size:
         raise Skip(f"tree-local min/max needs n >= local_size (n={p['n']}, local_size={pl.local_size})")
     x, y = _inputs(device, inputs, p["host_memory"])
     out = device.empty(1, np.float32)
-    partials = device.empty(max(pl.partials, 1), np.float32)
+    if cell.variant == "compensated":
+        import warp as wp
+
+        partials = device.wp.empty(max(pl.partials, 1), dtype=wp.vec2, device=device.dev)
+        partials.fill_(wp.vec2(float("nan"), float("nan")))
+    else:
+        partials = device.empty(max(pl.partials, 1), np.float32)
+        device.fill(partials, np.nan, max(pl.partials, 1))
     device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
-    device.fill(partials, np.nan, max(pl.partials, 1))
 
     commands = [_pass1(cell, device, kernels, pl, x, y, out, partials)]
-    if pl.partials:
+    if cell.variant == "compensated":
+        commands += _fold_pairs(device, kernels, partials, out, pl.partials)
+    elif pl.partials:
         commands.append(device.launch(kernels.partials_kernel(p["op"]), [1],
                                       [partials, out, pl.partials, pl.local_size],
                                       block_dim=pl.local_size, tiled=True))
@@ -117,6 +126,9 @@ def _pass1(cell: Cell, device, kernels, pl: Plan, x, y, out, partials) -> Any:
     if variant == "subgroup":
         args = [x.arg, y.arg, partials, n, ls, pl.global_size, pl.items_per_thread]
         return device.launch(kernels.subgroup_kernel(op), [pl.groups], args, block_dim=ls, tiled=True)
+    if variant == "compensated":  # plain SIMT: one (sum, error) pair per work-item
+        args = [x.arg, partials, n, pl.global_size, pl.items_per_thread, contiguous]
+        return device.launch(kernels.reduce_compensated, pl.global_size, args, block_dim=ls)
     if variant == "private":  # plain SIMT: no group combine, one partial per work-item
         x4, y4 = _vec4_views(device, x, y, n)
         args = [x4, y4, partials, n // 4, pl.global_size, pl.items_per_thread, contiguous, x.arg, y.arg, n]
@@ -148,10 +160,23 @@ def _group_chain(local_size: int, block_dim: int) -> int:
     return math.ceil(math.log2(width)) + math.ceil(block_dim / WARP_SIZE) - 1
 
 
+def _fold_pairs(device, kernels, pairs, out, m: int) -> list:
+    """Pass 2 of the compensated sum: the (sum, error) pairs halved in place, level by level."""
+    commands = []
+    while m > 1:
+        half = (m + 1) // 2
+        commands.append(device.launch(kernels.fold_compensated_pairs, m - half, [pairs, m, half], block_dim=256))
+        m = half
+    commands.append(device.launch(kernels.finish_compensated, 1, [pairs, out], block_dim=256))
+    return commands
+
+
 def _serial_chain(cell: Cell, pl: Plan, block_dim: int) -> int:
     """The plan's chain plus what Warp's group reductions add (the sum tolerance uses it)."""
     if cell.variant == "atomic":
         return pl.serial_chain
+    if cell.variant == "compensated":  # pass 2 halves the pairs log2(partials) times
+        return pl.items_per_thread + math.ceil(math.log2(max(pl.partials, 2))) + 1
     # group reductions: pass 1 (not for private: one partial per work-item) and pass 2
     passes = int(cell.variant != "private") + int(pl.partials > 0)
     chain = pl.serial_chain + passes * _group_chain(pl.local_size, block_dim)
@@ -171,5 +196,5 @@ def _shared_bytes(cell: Cell, pl: Plan, block_dim: int) -> int:
 
 
 IMPLEMENTATIONS = {"atomic": setup, "tree-local": setup, "coarsened": setup, "vec4": setup,
-                   "subgroup": setup, "private": setup, "library": setup_library}
+                   "subgroup": setup, "private": setup, "compensated": setup, "library": setup_library}
 UNSUPPORTED: dict[str, str] = {}
