@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("b", metavar="B", nargs="?", default="latest", help="the run judged (default latest)")
     compare.add_argument("--fail-on", default=None, metavar="slower:N%",
                          help="exit 1 when a cell is slower by more than N%% or newly failed")
+    compare.add_argument("--confirm", nargs="?", type=int, const=5, default=None, metavar="ROUNDS",
+                         help="measure the suspect cells again, A's code and B's in turns (ROUNDS processes "
+                              "a side, default 5), and keep a verdict only if every round agrees")
     compare.add_argument("--db", default=None)
     compare.add_argument("--all", action="store_true", help="also list the cells that are the same")
     compare.add_argument("--json", action="store_true")
@@ -267,6 +270,13 @@ def cmd_compare(args, argv) -> int:
     run_a = results.load(results.parse_run_ref(args.a, default_db(args)))
     run_b = results.load(results.parse_run_ref(args.b, default_db(args)))
     rows = compare.compare_runs(run_a, run_b, threshold)
+    if args.confirm is not None:
+        from gpgpu.commands import confirm
+
+        if args.confirm < 1:
+            raise GpgpuError(f"--confirm takes a number of rounds >= 1; got {args.confirm}")
+        rows = confirm.confirm(rows, run_a, run_b, threshold, args.confirm,
+                               on_progress=lambda text: print(f"confirm: {text}", file=sys.stderr))
     bad = compare.regressions(rows)
     if args.json:
         print(json.dumps({"a": run_a["id"], "b": run_b["id"], "threshold": threshold,

@@ -17,18 +17,18 @@ from types import ModuleType
 _PACKAGE = Path(__file__).resolve().parent.parent  # the gpgpu package folder
 
 
-def _default_root() -> Path:
+def default_root() -> Path:
     installed = _PACKAGE / "kernels"  # a wheel: kernels/ mapped into the package
     return installed if installed.is_dir() else _PACKAGE.parent / "kernels"  # a work tree
 
 
-_root: Path = _default_root()
+_root: Path = default_root()
 
 
 def set_root(path: str | Path | None) -> None:
     """Point the harness at another kernels/ tree (used to test build failures end to end)."""
     global _root
-    _root = Path(path) if path else _default_root()
+    _root = Path(path) if path else default_root()
 
 
 def root() -> Path:

@@ -172,7 +172,7 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
 
 def _start_run(results: Results, options: RunOptions, matrix: Matrix, selection: Selection,
                planned: plan_mod.Plan, found: dict, argv: list[str]) -> int:
-    prov = provenance.collect(argv)
+    prov = provenance.collect(argv, options.kernel_dir)
     prov["backends"] = {name: entry["reason"] for name, entry in found.items()}
     # what the code meant by each workload: the readout of this run must not depend on later code
     prov["specs"] = {name: workloads.get(name).summary() for name in (*workloads.names(), workloads.CEILING)}

@@ -1,0 +1,192 @@
+"""`gpgpu compare --confirm`: suspects are measured again, A's code and B's in turns, and a verdict
+stands only when every round agrees. Synthetic rounds for the rule; live runs for the whole path:
+two runs of the same code confirm no slower cell at 10%, and a slowdown of about 1.3x planted in
+one OpenCL kernel (a kernels tree given by --kernel-dir; 1.35x strided, 1.45x contiguous on PoCL
+at 2^24) is confirmed."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gpgpu import backends
+from gpgpu.commands import confirm
+from gpgpu.harness import provenance
+from gpgpu.readout.compare import Decision, Row, compare_runs
+
+ROOT = Path(__file__).resolve().parent.parent
+MS = 1e-3
+
+
+def gpgpu(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "gpgpu", *args], cwd=ROOT, capture_output=True, check=False,
+                          text=True, timeout=timeout)
+
+
+# ---- the rule, on synthetic rounds -------------------------------------------------------------------
+def run_here(cells) -> dict:
+    """A run whose code is this checkout's (so --confirm measures it here)."""
+    return {"provenance": {"code": {"fingerprint": provenance.code_fingerprint()}}, "seed": 1, "cells": cells,
+            "matrix": {}}
+
+
+def cell(key="reduce/x", samples=None):
+    return {"key": key, "workload": "reduce", "variant": "vec4", "device": "opencl:x", "status": "verified",
+            "params": {"n": 2**20}, "samples": samples or [MS] * 10}
+
+
+def suspect(verdict="slower", ratio=1.5, p=1e-4, floor=0.1):
+    return Row("reduce/x", verdict, "first look", device="opencl:x",
+               decision=Decision(verdict, "first look", ratio=ratio, p_value=p, floor=floor))
+
+
+def rounds_measurer(times_a, times_b, spread=0.02, seed=0):
+    """A measurer whose k-th call for side A returns samples around times_a[k] (B likewise)."""
+    rng = np.random.default_rng(seed)
+    calls = {"A": 0, "B": 0}
+
+    def measure(code, cells, seed_, where):
+        k = calls[code.side]
+        calls[code.side] += 1
+        centre = (times_a if code.side == "A" else times_b)[k]
+        return {c["key"]: list(centre * (1 + spread * rng.uniform(0, 1, 12))) for c in cells}
+
+    return measure, calls
+
+
+def test_rounds_that_overlap_are_not_reproduced():
+    measure, calls = rounds_measurer([1.0 * MS, 1.3 * MS, 1.0 * MS], [1.25 * MS, 1.0 * MS, 1.3 * MS])
+    [row] = confirm.confirm([suspect()], run_here([cell()]), run_here([cell()]), 0.1, rounds=3, measurer=measure)
+    assert calls == {"A": 3, "B": 3}
+    assert row.verdict == "same" and row.reason.startswith("not reproduced (first slower") and not row.extra["confirmed"]
+
+
+def test_every_round_apart_and_beyond_the_threshold_is_confirmed():
+    measure, _ = rounds_measurer([1.0 * MS, 1.05 * MS, 1.0 * MS], [1.3 * MS, 1.35 * MS, 1.32 * MS])
+    [row] = confirm.confirm([suspect()], run_here([cell()]), run_here([cell()]), 0.1, rounds=3, measurer=measure)
+    assert row.verdict == "slower" and row.extra["confirmed"] and row.reason.startswith("confirmed")
+    assert row.extra["ratio"] == pytest.approx(1.3, rel=0.05)
+
+
+def test_apart_but_within_the_threshold_is_not_a_regression():
+    measure, _ = rounds_measurer([1.0 * MS] * 3, [1.06 * MS] * 3, spread=0.001)
+    [row] = confirm.confirm([suspect()], run_here([cell()]), run_here([cell()]), 0.1, rounds=3, measurer=measure)
+    assert row.verdict == "same"
+
+
+def test_a_real_slowdown_hidden_under_a_noise_floor_is_a_suspect_and_caught():
+    hidden = suspect("same", ratio=1.3, p=1e-3, floor=0.8)  # significant, beyond 10%, inside an 80% floor
+    quiet = Row("reduce/y", "same", "", decision=Decision("same", "", ratio=1.02, p_value=0.5, floor=0.1))
+    assert confirm.suspects([hidden, quiet], 0.1) == [hidden]
+    measure, _ = rounds_measurer([1.0 * MS] * 3, [1.3 * MS] * 3)
+    [row, _] = confirm.confirm([hidden, quiet], run_here([cell()]), run_here([cell(), cell("reduce/y")]), 0.1,
+                               rounds=3, measurer=measure)
+    assert row.verdict == "slower" and "first same" in row.reason
+
+
+def test_code_not_at_hand_leaves_the_verdict_marked_unconfirmed():
+    old = {"provenance": {}, "seed": 1, "cells": [cell()], "matrix": {}}
+    never = lambda *a: pytest.fail("nothing to measure with")  # noqa: E731
+    [row] = confirm.confirm([suspect()], old, old, 0.1, rounds=2, measurer=never)
+    assert row.verdict == "slower" and "not confirmed: neither run's code is at hand" in row.reason
+    assert "no code fingerprint" in row.reason
+
+
+def test_a_commit_that_does_not_exist_is_named(tmp_path):
+    run = {"provenance": {"code": {"fingerprint": "0" * 16}, "commit": {"id": "f" * 40, "dirty": False}}}
+    code = confirm.locate_code(run, "A", tmp_path)
+    assert code.root is None and "cannot be checked out" in code.how
+
+
+def test_the_matrix_of_exactly_the_suspects():
+    text = confirm.matrix_toml([cell(), {**cell(), "variant": "coarsened", "params": {"n": 4, "op": "sum"}}],
+                               {"budget_s": 0.1})
+    import tomllib
+
+    data = tomllib.loads(text)
+    assert data["measure"] == {"budget_s": 0.1}
+    assert data["reduce"] == [{"variants": ["vec4"], "backends": ["opencl"], "n": [2**20]},
+                              {"variants": ["coarsened"], "backends": ["opencl"], "n": [4], "op": ["sum"]}]
+
+
+# ---- live: the same code, and a planted slowdown -----------------------------------------------------
+LIVE_MATRIX = """
+[measure]
+budget_s = 0.15
+min_samples = 10
+warmup = 2
+
+[[reduce]]
+variants = ["vec4", "coarsened"]
+backends = ["opencl"]
+n = ["2^24"]
+op = ["sum"]
+local_size = [64]
+items_per_thread = [16]
+access = ["strided", "contiguous"]
+"""
+
+VEC4_LOOP_END = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
+    }
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));"""
+PLANTED = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
+    }
+    float planted = 0.0f;  // half the loads again, kept alive by a test that is never true
+    for (int k = 0; k < ITEMS_PER_THREAD / 2; ++k) {
+        const size_t i = ELEMENT(gid, k, stride);
+        if (i < n4) planted += LOAD4(i).x * 1.0001f;
+    }
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (planted == 12345.678f) value += 1e-30f;"""
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    if backends.availability("opencl") is not None:
+        pytest.skip(f"OpenCL is not available here: {backends.availability('opencl')}")
+    tmp = tmp_path_factory.mktemp("confirm")
+    planted = tmp / "kernels"
+    shutil.copytree(ROOT / "kernels", planted)
+    source = (planted / "reduce" / "reduce.cl").read_text()
+    assert source.count(VEC4_LOOP_END) == 1, "the vec4 kernel changed: update the planted slowdown"
+    (planted / "reduce" / "reduce.cl").write_text(source.replace(VEC4_LOOP_END, PLANTED))
+    matrix, db = tmp / "m.toml", tmp / "r.sqlite"
+    matrix.write_text(LIVE_MATRIX)
+    for extra in ([], [], ["--kernel-dir", str(planted)]):
+        made = gpgpu("run", "--matrix", str(matrix), "--no-ceilings", "--db", str(db), *extra)
+        assert made.returncode == 0, made.stderr
+    return db
+
+
+def test_the_same_code_twice_confirms_no_slower_cell(runs):
+    result = gpgpu("compare", f"{runs}#1", f"{runs}#2", "--fail-on", "slower:10%", "--confirm", "3", "--json")
+    data = json.loads(result.stdout)
+    assert not [c for c in data["cells"] if c["verdict"] == "slower"], data["counts"]
+    assert result.returncode == 0, result.stderr
+
+
+def test_a_planted_slowdown_is_confirmed(runs):
+    result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:10%", "--confirm", "3", "--json")
+    cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
+    vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
+    others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
+    assert vec4 and others
+    assert any(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
+        [(c["verdict"], c["reason"]) for c in vec4]
+    assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]
+    assert result.returncode == 1
+
+
+def test_runs_store_the_code_they_ran(runs):
+    from gpgpu.harness import results
+
+    first, planted = (results.load(results.parse_run_ref(f"{runs}#{i}", None)) for i in (1, 3))
+    assert first["provenance"]["code"]["fingerprint"] == provenance.code_fingerprint()
+    assert planted["provenance"]["code"]["fingerprint"] != first["provenance"]["code"]["fingerprint"]
+    assert planted["provenance"]["code"]["kernel_dir"].endswith("kernels")
