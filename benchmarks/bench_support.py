@@ -78,13 +78,23 @@ class Ceilings:
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self._best: dict[tuple[str, str], tuple[float | None, str]] = {}
+        self._cells: dict[tuple[str, str], dict[str, Any]] = {}  # the measured ceiling cell behind each
+
+    def cell(self, device, kind: str) -> dict[str, Any] | None:
+        """The ceiling cell measured for get(device, kind), as `gpgpu import` stores it (key,
+        params, device, timer, stats, samples, traffic), or None where none was measured."""
+        self.get(device, kind)
+        return self._cells.get(self._key(device, kind))
+
+    def _key(self, device, kind: str) -> tuple[str, str]:
+        return (device.info.hardware if device.info.backend not in backends.KERNEL_BACKENDS
+                else device.info.slug, kind)
 
     def get(self, device, kind: str) -> tuple[float | None, str]:
         """(rate in GB/s or GFLOP/s, where it came from or why there is none)."""
         if not self.enabled:
             return None, "not measured (--no-ceiling)"
-        key = (device.info.hardware if device.info.backend not in backends.KERNEL_BACKENDS
-               else device.info.slug, kind)
+        key = self._key(device, kind)
         if key not in self._best:
             self._best[key] = self._measure(device, kind)
         return self._best[key]
@@ -95,7 +105,10 @@ class Ceilings:
                 if backends.availability(backend) is None:
                     other = default_device(backend)
                     if other.info.hardware == device.info.hardware:
-                        return self.get(other, kind)
+                        found = self.get(other, kind)
+                        if self._key(other, kind) in self._cells:
+                            self._cells[self._key(device, kind)] = self._cells[self._key(other, kind)]
+                        return found
             return None, f"no kernel backend drives {device.info.hardware} here"
         from gpgpu.workloads import ceiling
 
@@ -116,6 +129,12 @@ class Ceilings:
             rate = amount / record["stats"]["median"] / 1e9
             if best[0] is None or rate > best[0]:
                 best = (rate, f"{kind} ceiling of {device.info.slug}, {cell.key()}")
+                self._cells[self._key(device, kind)] = {
+                    "cell_key": cell.key(), "workload": cell.workload, "variant": cell.variant, "params": cell.p,
+                    "device": device.info.as_dict(), "timer": record.get("timer"), "stats": record["stats"],
+                    "samples": record.get("samples"), "launch_shape": record.get("launch_shape"),
+                    "traffic": {"bytes_read": traffic.bytes_read, "bytes_written": traffic.bytes_written,
+                                "flops": traffic.flops, "kind": traffic.kind}}
         device.release_reused()
         return best
 
@@ -143,7 +162,7 @@ def run_benchmark(benchmark, ceilings: Ceilings, prepared: Prepared) -> None:
         "flops": traffic.flops,
         "gbps": traffic.bytes / median / 1e9, "gflops": traffic.flops / median / 1e9 if traffic.flops else None,
         "ceiling_gbps" if traffic.kind != "fma" else "ceiling_gflops": ceiling_rate,
-        "ceiling_source": ceiling_source,
+        "ceiling_source": ceiling_source, "ceiling_cell": ceilings.cell(prepared.device, traffic.kind),
         "ceiling_fraction": rate / ceiling_rate if ceiling_rate else None,
         "check": after.as_dict(), "max_abs_err": after.max_abs_err, "tolerance": after.tolerance, "ok": after.ok,
     })

@@ -77,14 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     show = sub.add_parser("show", help="print a stored run")
-    show.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    show.add_argument("run", nargs="?", default="latest", help="latest[:run|import|verify] | id | file.sqlite[#id]")
     show.add_argument("--db", default=None)
     show.add_argument("--ceilings", action="store_true", help="also list every ceiling cell")
     show.add_argument("--json", action="store_true")
     show.set_defaults(func=cmd_show)
 
     report = sub.add_parser("report", help="write a stored run as one HTML file and Markdown + PNGs")
-    report.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    report.add_argument("run", nargs="?", default="latest", help="latest[:run|import|verify] | id | file.sqlite[#id]")
     report.add_argument("--baseline", default=None, metavar="RUN", help="add a median-ratio table against RUN")
     report.add_argument("--db", default=None)
     report.add_argument("--out", default=None, help="output folder (default reports/<database>-run<id>)")
@@ -102,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     blur.set_defaults(func=cmd_blur)
 
     compare = sub.add_parser("compare", help="compare two runs cell by cell, noise-aware (for CI)")
-    compare.add_argument("a", metavar="A", help="the baseline run: latest | id | file.sqlite[#id]")
-    compare.add_argument("b", metavar="B", nargs="?", default="latest", help="the run judged (default latest)")
+    compare.add_argument("a", metavar="A", help="the baseline run: latest[:run|import|verify] | id | file.sqlite[#id]")
+    compare.add_argument("b", metavar="B", nargs="?", default="latest",
+                         help="the run judged (default latest; latest:run skips imported runs)")
     compare.add_argument("--fail-on", default=None, metavar="slower:N%",
                          help="exit 1 when a cell is slower by more than N%% or newly failed")
     compare.add_argument("--confirm", nargs="?", type=int, const=5, default=None, metavar="ROUNDS",
@@ -128,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     verify.set_defaults(func=cmd_verify)
 
     export = sub.add_parser("export", help="write a stored run as JSON or CSV")
-    export.add_argument("run", nargs="?", default="latest", help="latest | id | file.sqlite[#id]")
+    export.add_argument("run", nargs="?", default="latest", help="latest[:run|import|verify] | id | file.sqlite[#id]")
     export.add_argument("--format", default="json", help="json (cells and provenance) or csv (cells)")
     export.add_argument("--out", default=None, help="output file (default: standard output)")
     export.add_argument("--db", default=None)
@@ -227,14 +228,26 @@ def _resume_id(text: str, db: str) -> int:
     return int(run["id"])
 
 
+def load_named(text: str, db: str) -> dict[str, Any]:
+    """The run RUN names; where it says latest[:KIND], stderr says which run that was, so a
+    comparison after an import never compares other runs than the user thinks."""
+    ref = results.parse_run_ref(text, db)
+    run = results.load(ref)
+    if ref.run_id is None:
+        print(f"gpgpu: {text.strip()} is {results.describe(run)}", file=sys.stderr)
+    return run
+
+
 def cmd_show(args, argv) -> int:
-    run = results.load(results.parse_run_ref(args.run, default_db(args)))
+    run = load_named(args.run, default_db(args))
     return _print_run(run, args.json, args.ceilings)
 
 
 def cmd_report(args, argv) -> int:
     from gpgpu.readout.report import build_report
 
+    for named in filter(None, (args.run, args.baseline)):
+        load_named(str(named), default_db(args))  # says which run a `latest` is
     paths = build_report(default_db(args), args.run, args.out, baseline=args.baseline)
     print(f"{paths.html}\n{paths.markdown} (+ {len(paths.images)} PNG)")
     return 0
@@ -267,8 +280,8 @@ def cmd_compare(args, argv) -> int:
     from gpgpu.readout import compare
 
     threshold = compare.parse_fail_on(args.fail_on) if args.fail_on is not None else compare.DEFAULT_THRESHOLD
-    run_a = results.load(results.parse_run_ref(args.a, default_db(args)))
-    run_b = results.load(results.parse_run_ref(args.b, default_db(args)))
+    run_a = load_named(args.a, default_db(args))
+    run_b = load_named(args.b, default_db(args))
     rows = compare.compare_runs(run_a, run_b, threshold)
     if args.confirm is not None:
         from gpgpu.commands import confirm
@@ -301,7 +314,7 @@ def cmd_verify(args, argv) -> int:
 def cmd_export(args, argv) -> int:
     from gpgpu.commands import export
 
-    run = results.load(results.parse_run_ref(args.run, default_db(args)))
+    run = load_named(args.run, default_db(args))
     text = export.render(run, args.format)
     if args.out:
         export.write(text, args.out)

@@ -4,6 +4,7 @@ a run: cells timed by wall+sync, raw samples when the file has them, extra_info 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def gpgpu(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "gpgpu", *args], cwd=ROOT, capture_output=True, check=False,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, env={**os.environ, "COLUMNS": "1000"})
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +85,33 @@ def test_bad_import_files_are_one_line(tmp_path, content, message):
     assert result.returncode == 2
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_import_keeps_the_ceilings_the_session_measured(tmp_path):
+    """The fraction of ceiling a benchmark reports comes from a ceiling cell the session measured;
+    the import stores that cell, so `show` has a ceilings table and `% ceiling` (it printed an
+    empty table and blank fractions before)."""
+    from gpgpu import backends
+
+    if backends.availability("opencl") is not None:
+        pytest.skip(f"the CPU's ceiling is measured through OpenCL: {backends.availability('opencl')}")
+    out = tmp_path / "out.json"
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "benchmarks/test_bench_reduce.py",
+         "-k", "numpy-library", "--benchmark-json", str(out), "--benchmark-max-time", "0.2",
+         "--benchmark-min-rounds", "5"], cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    bench = json.loads(out.read_text())["benchmarks"][0]["extra_info"]
+    assert bench["ceiling_cell"]["cell_key"] in bench["ceiling_source"]
+    db = tmp_path / "r.sqlite"
+    assert gpgpu("import", str(out), "--db", str(db)).returncode == 0
+    run = load(parse_run_ref(str(db)))
+    ceilings = [c for c in run["cells"] if c["workload"] == "ceiling"]
+    assert len(ceilings) == 1 and ceilings[0]["key"] == bench["ceiling_cell"]["cell_key"]
+    assert ceilings[0]["status"] == "verified" and ceilings[0]["samples"]
+    shown = gpgpu("show", str(db))
+    assert shown.returncode == 0, shown.stderr
+    ceiling_rows = [line for line in shown.stdout.splitlines() if line.startswith(ceilings[0]["device"])]
+    assert any(" read " in line and "GB/s" in line for line in ceiling_rows), shown.stdout
+    numpy_row = next(line for line in shown.stdout.splitlines() if line.startswith("numpy:cpu") and "library" in line)
+    assert "%" in numpy_row, numpy_row  # the fraction of the CPU's read roof

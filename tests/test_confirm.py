@@ -18,7 +18,7 @@ import pytest
 from gpgpu import backends
 from gpgpu.commands import confirm
 from gpgpu.harness import provenance
-from gpgpu.readout.compare import Decision, Row, compare_runs
+from gpgpu.readout.compare import Decision, Row
 
 ROOT = Path(__file__).resolve().parent.parent
 MS = 1e-3
@@ -64,7 +64,8 @@ def test_rounds_that_overlap_are_not_reproduced():
     measure, calls = rounds_measurer([1.0 * MS, 1.3 * MS, 1.0 * MS], [1.25 * MS, 1.0 * MS, 1.3 * MS])
     [row] = confirm.confirm([suspect()], run_here([cell()]), run_here([cell()]), 0.1, rounds=3, measurer=measure)
     assert calls == {"A": 3, "B": 3}
-    assert row.verdict == "same" and row.reason.startswith("not reproduced (first slower") and not row.extra["confirmed"]
+    assert row.verdict == "same" and not row.extra["confirmed"]
+    assert row.reason.startswith("not reproduced (first slower")
 
 
 def test_every_round_apart_and_beyond_the_threshold_is_confirmed():
@@ -190,3 +191,4 @@ def test_runs_store_the_code_they_ran(runs):
     assert first["provenance"]["code"]["fingerprint"] == provenance.code_fingerprint()
     assert planted["provenance"]["code"]["fingerprint"] != first["provenance"]["code"]["fingerprint"]
     assert planted["provenance"]["code"]["kernel_dir"].endswith("kernels")
+    assert "kernel_dir" not in first["provenance"]["code"]  # the default tree is not pinned to a path

@@ -45,7 +45,10 @@ def test_csv_export_flattens_params_one_row_per_cell():
     for cell in run["cells"]:
         row = by_key[cell["key"]]
         assert row["status"] == cell["status"] and row["timer"] == (cell["timer"] or "")
-        assert all(row[f"param.{k}"] == str(v) for k, v in cell["params"].items())
+        for k, v in cell["params"].items():  # as the tables write it, the number beside where it differs
+            assert row[f"param.{k}"] == str(v) or row[f"param.{k}.value"] == str(v), (k, v, row[f"param.{k}"])
+        if "n" in cell["params"] and cell["params"]["n"] == 2**20:
+            assert row["param.n"] == "2^20"
         if cell["median_s"] is not None:
             assert float(row["median_s"]) == pytest.approx(cell["median_s"])
             assert json.loads(row["samples"]) == pytest.approx(cell["samples"])

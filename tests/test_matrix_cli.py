@@ -65,7 +65,7 @@ def test_matrix_file_errors_name_the_valid_keys(tmp_path):
     (["run", "--set", "local_size=4096"], "local_size=4096 out of range; valid: integers 1..1024"),
     (["run", "--matrix", "nowhere.toml"], "matrix file nowhere.toml does not exist"),
     (["show", "nowhere.sqlite"], "no results database at nowhere.sqlite"),
-    (["show", "garbage"], "RUN must be latest, a run id, or file.sqlite[#id]"),
+    (["show", "garbage"], "RUN must be latest, latest:KIND (KIND: run, import or verify), a run id, or file.sqlite[#id]"),
 ])
 def test_bad_input_is_one_line_naming_what_is_valid(args, message, tmp_path):
     result = gpgpu(*args, "--db", str(tmp_path / "r.sqlite")) if args[0] == "run" else gpgpu(*args)

@@ -281,7 +281,7 @@ def test_report_command_writes_html_markdown_and_pngs(tiny_run, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["report", "nowhere.sqlite"], "no results database at nowhere.sqlite"),
-    (["report", "garbage"], "RUN must be latest, a run id, or file.sqlite[#id]"),
+    (["report", "garbage"], "RUN must be latest, latest:KIND (KIND: run, import or verify), a run id, or file.sqlite[#id]"),
 ])
 def test_report_bad_input_is_one_line(args, message):
     result = gpgpu(*args)

@@ -5,7 +5,9 @@ Each benchmark of gpgpu's suites (its `extra_info` names the cell and its device
 cell timed by "wall+sync": the raw samples are the benchmark's `stats.data` when the file has
 them (`--benchmark-json` always does; `--benchmark-save` only with `--benchmark-save-data`);
 without them the stored statistics are kept and the cell has no samples (`compare` calls it
-unknown). Benchmarks from other suites are left out and counted."""
+unknown). The ceiling cells the session measured (each benchmark's extra_info carries the one its
+fraction of ceiling came from) are stored too, once each, so the run shows its ceilings and
+`% ceiling` like a `gpgpu run`. Benchmarks from other suites are left out and counted."""
 
 from __future__ import annotations
 
@@ -90,6 +92,8 @@ def import_file(path: str | Path, database: str | Path, argv: list[str]) -> tupl
                                    {"source": str(path), "measure": {"tool": "pytest-benchmark"}}, prov)
         for bench in mine:
             _add(results, run_id, bench, machine)
+        for ceiling in _ceiling_cells(mine):
+            _add_ceiling(results, run_id, ceiling)
         results.finish_run(run_id, "complete")
     finally:
         results.close()
@@ -119,3 +123,29 @@ def _add(results: Results, run_id: int, bench: dict[str, Any], machine: dict[str
         traffic = Traffic(int(extra["bytes_read"]), int(extra.get("bytes_written") or 0),
                           int(extra.get("flops") or 0), str(extra.get("traffic_kind", "read")))
     results.add_cell(run_id, cell, record, traffic)
+
+
+def _ceiling_cells(benches: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The distinct ceiling cells the benchmarks' fractions came from (per device and key)."""
+    found: dict[tuple[str, str], dict[str, Any]] = {}
+    for bench in benches:
+        ceiling = (bench.get("extra_info") or {}).get("ceiling_cell")
+        if isinstance(ceiling, dict) and isinstance(ceiling.get("device"), dict) and ceiling.get("stats"):
+            found.setdefault((ceiling["device"].get("slug", ""), ceiling.get("cell_key", "")), ceiling)
+    return list(found.values())
+
+
+def _add_ceiling(results: Results, run_id: int, ceiling: dict[str, Any]) -> None:
+    device = ceiling["device"]
+    results.add_device(run_id, device)
+    cell = Cell(str(ceiling["workload"]), str(ceiling["variant"]), device["slug"],
+                tuple((ceiling.get("params") or {}).items()))
+    record: dict[str, Any] = {"status": "verified", "reason": "", "timer": ceiling.get("timer") or TIMER,
+                              "stats": ceiling["stats"], "launch_shape": ceiling.get("launch_shape"),
+                              "benchmark": {"ceiling_of_session": True}}
+    if ceiling.get("samples"):
+        record["samples"] = ceiling["samples"]
+    traffic = ceiling.get("traffic") or {}
+    results.add_cell(run_id, cell, record, Traffic(int(traffic.get("bytes_read") or 0),
+                                                   int(traffic.get("bytes_written") or 0),
+                                                   int(traffic.get("flops") or 0), str(traffic.get("kind", "read"))))

@@ -61,10 +61,9 @@ def locate_code(run: dict[str, Any], side: str, scratch: Path) -> Code:
 
 
 def _kernel_dir(prov: dict[str, Any]) -> str | None:
-    """A kernels tree other than the package's own (tests' --kernel-dir), if it still exists."""
+    """The run's explicit --kernel-dir (tests' planted kernels), when it still exists."""
     path = (prov.get("code") or {}).get("kernel_dir")
-    default = str(provenance.kernelsrc.default_root())
-    return path if path and path != default and Path(path).is_dir() else None
+    return path if path and Path(path).is_dir() else None
 
 
 def _rebuild(prov: dict[str, Any], side: str, stored: str, scratch: Path) -> Code:

@@ -1,6 +1,8 @@
 """`gpgpu export RUN --format json|csv`: a stored run for other tools. JSON holds the run's
 provenance, matrix, devices and every cell (raw samples included); CSV holds one row per cell
-with its params flattened into `param.<axis>` columns (samples as a JSON list in one column)."""
+with its params flattened into `param.<axis>` columns written as the tables write them (`2^29`),
+with `param.<axis>.value` beside each axis whose text is not the number (536870912), and the
+samples as a JSON list in one column."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from typing import Any
 
 from gpgpu.errors import BadInput, GpgpuError
 from gpgpu.harness.results import CELL_COLUMNS
+from gpgpu.readout import specs
 from gpgpu.readout.ceilings import with_fractions
 
 FORMATS = ("json", "csv")
@@ -35,13 +38,27 @@ def to_csv(run: dict[str, Any]) -> str:
     axes: list[str] = []
     for c in cells:
         axes.extend(a for a in c["params"] if a not in axes)
+    shown = {a: _texts(run, cells, a) for a in axes}
+    numeric = [a for a in axes if any(text != str(c["params"].get(a)) for c, text in zip(cells, shown[a])
+                                      if a in c["params"])]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow([*CSV_COLUMNS, *(f"param.{a}" for a in axes), "samples"])
-    for c in cells:
-        writer.writerow([_value(c.get(k)) for k in CSV_COLUMNS]
-                        + [_value(c["params"].get(a)) for a in axes] + [json.dumps(c.get("samples") or [])])
+    header = [*CSV_COLUMNS]
+    for a in axes:
+        header += [f"param.{a}", *([f"param.{a}.value"] if a in numeric else [])]
+    writer.writerow([*header, "samples"])
+    for i, c in enumerate(cells):
+        row = [_value(c.get(k)) for k in CSV_COLUMNS]
+        for a in axes:
+            row += [shown[a][i], *([_value(c["params"].get(a))] if a in numeric else [])]
+        writer.writerow([*row, json.dumps(c.get("samples") or [])])
     return out.getvalue()
+
+
+def _texts(run: dict[str, Any], cells: list[dict[str, Any]], axis: str) -> list[str]:
+    """Each cell's value of the axis as the tables print it (2^29 for a power-of-two axis)."""
+    return ["" if axis not in c["params"] else
+            specs.format_value(specs.axis_kind(run, c["workload"], axis), c["params"][axis]) for c in cells]
 
 
 def _value(value: Any) -> Any:

@@ -70,6 +70,15 @@ def code_fingerprint(package: Path = PACKAGE, kernels: Path | None = None) -> st
     return digest.hexdigest()[:16]
 
 
+def code_identity(kernels: Path, explicit: bool) -> dict[str, str]:
+    """The fingerprint, and the kernels tree only when it was named (--kernel-dir): the default
+    tree is wherever the package runs from, which another checkout resolves for itself."""
+    identity = {"fingerprint": code_fingerprint(kernels=kernels)}
+    if explicit:
+        identity["kernel_dir"] = str(kernels)
+    return identity
+
+
 def collect(argv: list[str], kernel_dir: str | None = None) -> dict[str, object]:
     kernels = Path(kernel_dir).resolve() if kernel_dir else kernelsrc.default_root()
     return {
@@ -79,6 +88,6 @@ def collect(argv: list[str], kernel_dir: str | None = None) -> dict[str, object]
         "python": sys.version.split()[0],
         "packages": package_versions(),
         "commit": git_commit(),
-        "code": {"fingerprint": code_fingerprint(kernels=kernels), "kernel_dir": str(kernels)},
+        "code": code_identity(kernels, explicit=bool(kernel_dir)),
         "command": " ".join(["gpgpu", *argv]),
     }

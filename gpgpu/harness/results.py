@@ -100,7 +100,12 @@ class Results:
     def _migrate(self) -> None:
         if not self.readonly:
             self.db.executescript(SCHEMA)
-        row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        try:
+            row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        except sqlite3.OperationalError as exc:  # opened read-only: another program's database
+            if "no such table" not in str(exc):
+                raise
+            row = None
         if row is None and self.readonly:
             raise GpgpuError(f"{self.path} holds no results (no schema version): is it a gpgpu database?")
         if row is None:
@@ -192,25 +197,44 @@ def cell_row(row: sqlite3.Row) -> dict[str, Any]:
     return cell
 
 
+RUN_KINDS = ("run", "import", "verify")  # what made a run: the gpgpu command that stored it
+RUN_FORM = "latest, latest:KIND (KIND: run, import or verify), a run id, or file.sqlite[#id]"
+
+
 @dataclass(frozen=True)
 class RunRef:
     database: Path
-    run_id: int | None  # None: the latest
+    run_id: int | None  # None: the latest (of `kind`, when one is given)
+    kind: str | None = None
 
 
 def parse_run_ref(text: str, default_db: str | Path = DEFAULT_DB) -> RunRef:
-    """RUN = latest | <id> | file.sqlite | file.sqlite#<id>."""
+    """RUN = latest | latest:KIND | <id> | file.sqlite | file.sqlite#<id>."""
     text = text.strip()
-    if text == "latest":
-        return RunRef(Path(default_db), None)
+    if text == "latest" or text.startswith("latest:"):
+        kind = text.partition(":")[2] or None
+        if kind is not None and kind not in RUN_KINDS:
+            raise GpgpuError(f"unknown run kind {kind!r} in {text!r}; valid: {', '.join(RUN_KINDS)}")
+        return RunRef(Path(default_db), None, kind)
     if text.isdigit():
         return RunRef(Path(default_db), int(text))
     path, _, ident = text.partition("#")
     if not path.endswith((".sqlite", ".db", ".sqlite3")):
-        raise GpgpuError(f"RUN must be latest, a run id, or file.sqlite[#id]; got {text!r}")
+        raise GpgpuError(f"RUN must be {RUN_FORM}; got {text!r}")
     if ident and not ident.isdigit():
         raise GpgpuError(f"run id after '#' must be a number; got {ident!r}")
     return RunRef(Path(path), int(ident) if ident else None)
+
+
+def run_kind(command: str) -> str:
+    """`gpgpu import out.json` -> import: the command word that made a run."""
+    words = (command or "").split()
+    return words[1] if len(words) > 1 and words[0] == "gpgpu" else "run"
+
+
+def describe(run: dict[str, Any]) -> str:
+    """One line naming a run: id, database, what made it and when (what `latest` picked)."""
+    return f"run {run['id']} of {run['database']} ({run.get('command') or '?'}, started {run.get('started')})"
 
 
 def load(ref: RunRef) -> dict[str, Any]:
@@ -218,11 +242,19 @@ def load(ref: RunRef) -> dict[str, Any]:
         raise GpgpuError(f"no results database at {ref.database} (run `gpgpu run` first)")
     results = Results(ref.database, readonly=True)
     try:
-        ids = results.run_ids()
-        if not ids:
-            raise GpgpuError(f"{ref.database} holds no runs")
-        return results.run(ref.run_id if ref.run_id is not None else ids[-1])
+        return results.run(ref.run_id if ref.run_id is not None else _latest(results, ref))
     except sqlite3.DatabaseError as exc:  # damage past the header shows when the rows are read
         raise GpgpuError(results._explain(exc)) from None
     finally:
         results.close()
+
+
+def _latest(results: Results, ref: RunRef) -> int:
+    made = [(r[0], run_kind(r[1])) for r in results.db.execute("SELECT id, command FROM runs ORDER BY id")]
+    if not made:
+        raise GpgpuError(f"{ref.database} holds no runs")
+    mine = [i for i, kind in made if ref.kind is None or kind == ref.kind]
+    if not mine:
+        held = ", ".join(f"{i} ({kind})" for i, kind in made)
+        raise GpgpuError(f"{ref.database} holds no run made by `gpgpu {ref.kind}`; its runs: {held}")
+    return mine[-1]
