@@ -148,3 +148,38 @@ def test_kernel_report_names_the_kernel(slug):
     else:
         report = device.kernel_report(device.build("ceiling/ceiling.comp", {**defines(cell), "KERNEL_COPY": 1}))
     assert report["kernel"]
+
+
+def test_two_gl_devices_in_one_process_keep_to_their_own_context():
+    """Opening a GL context makes it current, and moderngl releases dropped objects in whatever
+    context is current: a reduce cell on the first device failed with another's GL error, or
+    read another's buffers, once a second device had been opened and a third dropped (CI saw
+    this when tests opened devices of their own)."""
+    import gc
+
+    from gpgpu.harness.measure import MeasureConfig, measure
+    from gpgpu.workloads import get
+    from gpgpu.workloads.spec import Cell
+
+    if backends.availability("glsl") is not None:
+        pytest.skip(f"glsl unavailable: {backends.availability('glsl')}")
+    glsl = backends.module("glsl")
+    first, second = glsl.open_devices()[0], glsl.open_devices()[0]
+    spec = get("reduce")
+    once = MeasureConfig(warmup=0, min_samples=1, max_samples=1, budget_s=0.0, end_to_end_budget_s=0.0)
+    try:
+        for device in (first, second, first):
+            for variant in ("vec4", "private"):
+                params = {a: spec.axes[a].default[0] for a in spec.variant_axes(variant)}
+                params.update(n=1031, op="sum", local_size=64, items_per_thread=4)
+                cell = Cell("reduce", variant, device.info.slug, tuple(params.items()))
+                inputs = spec.make_inputs(cell.p, np.random.default_rng(7))
+                record = measure(cell, spec, device, inputs, spec.reference(cell.p, inputs), once)
+                assert record["status"] == "verified", f"{cell.key()}: {record.get('reason')}"
+                gc.collect()
+            dropped = glsl.open_devices()[0]
+            del dropped
+            gc.collect()
+    finally:
+        first.close()
+        second.close()

@@ -328,7 +328,7 @@ def test_vector_variants_take_any_length(n, op):
             cell = Cell("reduce", variant, device.info.slug, tuple(params.items()))
             inputs = spec.make_inputs(cell.p, np.random.default_rng(n))
             record = measure(cell, spec, device, inputs, spec.reference(cell.p, inputs), once)
-            assert record["status"] == "verified", (cell.key(), record.get("reason"))
+            assert record["status"] == "verified", f"{cell.key()}: {record.get('reason')}"
             ran += 1
     if not ran:
         pytest.skip("no kernel backend is available here")

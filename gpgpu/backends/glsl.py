@@ -8,6 +8,7 @@ through ctypes on the current context, with function pointers from eglGetProcAdd
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import os
 import re
@@ -106,6 +107,19 @@ def open_devices() -> list["GLSLDevice"]:
     return [GLSLDevice(ctx)]
 
 
+def in_context(method: Callable) -> Callable:
+    """GL acts on whichever context is current, and opening a context makes it current: with two
+    GL devices in one process (tests, a renderer beside a device) an entry point that did not make
+    its own context current would read, write or dispatch in the other one (the other's buffer
+    names, GL errors that are not its own). Every entry point of the device, its programs and
+    its inputs goes through this."""
+    @functools.wraps(method)
+    def entered(self, *args, **kwargs):
+        getattr(self, "device", self).make_current()
+        return method(self, *args, **kwargs)
+    return entered
+
+
 # ---- raw GL through ctypes ------------------------------------------------------------------
 class RawGL:
     """The few GL entry points moderngl does not wrap, bound to whatever context is current."""
@@ -186,6 +200,7 @@ class GLSLProgram:
     shared_bytes: int | None = None
     name: str = ""
 
+    @in_context
     def dispatch(self, groups: int, buffers: dict[int, Any], **uniforms: int | float) -> None:
         """Launch `groups` work-groups, folded into a 2-D grid; the shader reads the real count
         from the `group_count` uniform and its flat group index from gl_WorkGroupID."""
@@ -202,6 +217,7 @@ class GLSLProgram:
             if member is not None:
                 member.value = value
 
+    @in_context
     def run_groups(self, gx: int, gy: int = 1, gz: int = 1) -> None:
         """glDispatchCompute as given, then glGetError: an oversized grid runs nothing and only
         sets GL_INVALID_VALUE, which must not pass for a result."""
@@ -217,8 +233,10 @@ class GLSLDevice(Device):
 
     def __init__(self, ctx: Any):
         self.ctx = ctx
-        # Without "auto", moderngl keeps every buffer until the context dies: cells would leak.
-        ctx.gc_mode = "auto"
+        # moderngl's "auto" mode releases an object when Python drops it, in whichever context
+        # is current then, which may be another device's: dropped objects are queued instead and
+        # released here, with this context current, before each allocation (so cells never leak).
+        ctx.gc_mode = "context_gc"
         self.gl = RawGL()
         self._open = True
         self._programs: dict[str, GLSLProgram] = {}
@@ -323,6 +341,21 @@ class GLSLDevice(Device):
         sink.release()
         busy.release()
 
+    def make_current(self) -> None:
+        """This device's context current (cheap: ~0.4 us on llvmpipe); see `in_context`."""
+        self.ctx.__enter__()
+
+    def collect(self) -> None:
+        """Release the GL objects Python dropped, in this context."""
+        self.make_current()
+        dropped = self.ctx.objects
+        while dropped:
+            obj = dropped.popleft()
+            # moderngl queues an object released by hand too, as its placeholder: skip those
+            if hasattr(obj, "release"):
+                obj.release()
+
+    @in_context
     def time(self, run: Callable[[], Any]) -> float:
         """Seconds one call of `run` took by `info.timer`."""
         if self._query is None:
@@ -331,13 +364,16 @@ class GLSLDevice(Device):
             run()
         return self._query.elapsed * 1e-9
 
+    @in_context
     def synchronize(self) -> None:
         self.ctx.finish()
 
+    @in_context
     def barrier(self) -> None:
         """glMemoryBarrier(ALL): shader writes become visible to the next pass and to reads."""
         self.ctx.memory_barrier()
 
+    @in_context
     def check_error(self, what: str, hint: str = "") -> None:
         """Raise on any GL error since the last check (moderngl's ctx.error reads glGetError)."""
         error = self.ctx.error
@@ -359,6 +395,7 @@ class GLSLDevice(Device):
               shared_bytes: int | None = None) -> GLSLProgram:
         """Compile kernels/<kernel> with the defines injected after #version (cached by source
         hash). `shared_bytes` is the shared memory the selected entry declares, for occupancy."""
+        self.collect()
         source = kernelsrc.glsl_with_defines(kernelsrc.read(kernel), define_items(defines))
         options = " ".join(f"{k}={v}" for k, v in define_items(defines))
         key = source_hash(source, defines, self.info.fingerprint())
@@ -379,6 +416,7 @@ class GLSLDevice(Device):
         return GLSLProgram(shader, self, path, options, self.gl.program_local_size(shader.glo),
                            shared_bytes, name=f"{kernel}:{entry}" if entry else kernel)
 
+    @in_context
     def kernel_report(self, program: GLSLProgram, name: str | None = None) -> dict[str, Any]:
         """What is known about one compiled shader against the GL_MAX_COMPUTE_* limits."""
         return {
@@ -407,13 +445,16 @@ class GLSLDevice(Device):
                        f"({limit / MIB:g} MiB)")
 
     def input_buffer(self, host: np.ndarray, strategy: str) -> "HostInput":
+        self.collect()
         return HostInput(self, host, strategy)
 
     def empty(self, shape, dtype) -> Any:
+        self.collect()
         nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
         self.check_storage(nbytes, "buffer")
         return self.ctx.buffer(reserve=max(nbytes, 4))
 
+    @in_context
     def fill(self, buffer, value: float, count: int) -> None:
         """Set `count` float32 values of the buffer to `value` on the device (resets, poisoning):
         glClearBufferSubData, so nothing crosses from the host but the one value."""
@@ -425,6 +466,7 @@ class GLSLDevice(Device):
         self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         self.check_error(f"glClearBufferSubData of {count} floats")
 
+    @in_context
     def fill_uint(self, buffer, value: int, count: int) -> None:
         """Set `count` uint32 words of the buffer to `value` (poisoning integer storage, e.g. 0xFFFFFFFF
         over packed RGBA8), as `fill` does for floats."""
@@ -436,6 +478,7 @@ class GLSLDevice(Device):
         self.gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         self.check_error(f"glClearBufferSubData of {count} uint32 words")
 
+    @in_context
     def bind_table(self, values: np.ndarray, mode: str, ssbo_binding: int,
                    ubo_binding: int) -> Callable[[], None]:
         """A small float table (weights, a mask) where the shader's mode reads it: nothing for
@@ -452,6 +495,7 @@ class GLSLDevice(Device):
         ubo = self.ctx.buffer(padded.tobytes())
         return lambda: ubo.bind_to_uniform_block(ubo_binding)
 
+    @in_context
     def download(self, buffer, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
         out = np.empty(shape, dtype=dtype) if out is None else out
         self.barrier()
@@ -465,6 +509,7 @@ class GLSLDevice(Device):
         buffer.read_into(out, size=out.nbytes)
         return out
 
+    @in_context
     def mapped_buffer(self, nbytes: int) -> tuple[Any, np.ndarray, int]:
         """Immutable storage mapped once for persistent, coherent writes (GL_ARB_buffer_storage).
 
@@ -491,10 +536,12 @@ class GLSLDevice(Device):
     def delete_buffer(self, glo: int) -> None:
         """glDeleteBuffers on a name this backend made; a no-op once the context is closed."""
         if self._open:
-            self.gl.glDeleteBuffers(1, ctypes.byref(ctypes.c_uint(glo)))
+            with self.ctx:  # a finalizer runs at any moment: give the current context back after
+                self.gl.glDeleteBuffers(1, ctypes.byref(ctypes.c_uint(glo)))
 
     def close(self) -> None:
         self._programs.clear()
+        self.collect()
         self._open = False
         self.ctx.release()
 
@@ -522,6 +569,7 @@ class HostInput:
         self.upload()
         device.synchronize()
 
+    @in_context
     def upload(self) -> None:
         if self.strategy == "copy":
             self.arg.write(self.host)
