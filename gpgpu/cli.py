@@ -101,6 +101,23 @@ def build_parser() -> argparse.ArgumentParser:
                       help="write the output even when it fails the check against NumPy float64")
     blur.set_defaults(func=cmd_blur)
 
+    simulate = sub.add_parser("simulate", help="step a simulation workload on a device and render its frames (PNG)")
+    simulate.add_argument("workload", help="a workload with a simulation (gpgpu/workloads/<w>/simulation.py)")
+    simulate.add_argument("--frames", type=int, required=True, help="frames to write (frame 0: the initial state)")
+    simulate.add_argument("--out", required=True, metavar="DIR",
+                          help="writes DIR/frame_0000.png ..., strip.png, simulate.json, simulate.html and .md")
+    simulate.add_argument("--backend", default=None, help="a kernel backend (default: the first available)")
+    simulate.add_argument("--device", default=None, help="device slug or prefix (default: the backend's first)")
+    simulate.add_argument("--variant", default=None, help="default: the workload's first kernel variant")
+    simulate.add_argument("--set", action="append", default=[], metavar="AXIS=V", help="one value of an axis")
+    simulate.add_argument("--steps-per-frame", type=int, default=1, metavar="K")
+    simulate.add_argument("--size", default="640x480", metavar="WxH", help="frame size in pixels (default 640x480)")
+    simulate.add_argument("--seed", type=int, default=None, help="the simulation's seed (default 1234)")
+    simulate.add_argument("--render-context", default="auto", choices=("auto", "shared", "own"),
+                          help="render in the GLSL device's GL context (shared; auto does for glsl) or in one "
+                               "of the renderer's own")
+    simulate.set_defaults(func=cmd_simulate)
+
     compare = sub.add_parser("compare", help="compare two runs cell by cell, noise-aware (for CI)")
     compare.add_argument("a", metavar="A", help="the baseline run: latest[:run|import|verify] | id | file.sqlite[#id]")
     compare.add_argument("b", metavar="B", nargs="?", default="latest",
@@ -274,6 +291,12 @@ def cmd_blur(args, argv) -> int:
                                                picture.alpha_channel))
     print(f"{args.output}: {summary}")
     return 0 if verified else 1
+
+
+def cmd_simulate(args, argv) -> int:
+    from gpgpu.commands import simulate
+
+    return simulate.main(args, argv, sys.stdout, sys.stderr)
 
 
 def cmd_compare(args, argv) -> int:
