@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--baseline", default=None, metavar="RUN", help="add a median-ratio table against RUN")
     report.add_argument("--db", default=None)
     report.add_argument("--out", default=None, help="output folder (default reports/<database>-run<id>)")
+    report.add_argument("--strip", action="append", default=[], metavar="DIR",
+                        help="add the strip of frames of a `gpgpu simulate --out DIR` folder (repeatable)")
     report.set_defaults(func=cmd_report)
 
     blur = sub.add_parser("blur", help="blur a real image (any format OpenImageIO reads)")
@@ -265,7 +267,7 @@ def cmd_report(args, argv) -> int:
 
     for named in filter(None, (args.run, args.baseline)):
         load_named(str(named), default_db(args))  # says which run a `latest` is
-    paths = build_report(default_db(args), args.run, args.out, baseline=args.baseline)
+    paths = build_report(default_db(args), args.run, args.out, baseline=args.baseline, strips=tuple(args.strip))
     print(f"{paths.html}\n{paths.markdown} (+ {len(paths.images)} PNG)")
     return 0
 

@@ -7,12 +7,14 @@ and says what to install; GPGPU_NO_BROWSER=1 is the one explicit way to skip the
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gpgpu import backends
@@ -362,3 +364,39 @@ def test_report_without_verified_cells_opens_in_chromium(browser, tmp_path):
     count, problems = page_problems(browser, paths.html)
     assert count == 0 and problems == []
     assert "no verified cells" in browser.find_element("tag name", "body").text
+
+
+def write_simulation_folder(folder: Path) -> bytes:
+    """What `gpgpu simulate --out folder` leaves: simulate.json and strip.png."""
+    import imageio.v3 as iio
+
+    folder.mkdir()
+    pixels = np.zeros((18, 48, 3), np.uint8)
+    pixels[:, 24:] = 200
+    iio.imwrite(folder / "strip.png", pixels)
+    meta = {"workload": "particles", "variant": "sorted-grid", "device": "opencl:pocl:cpu", "device_name": "cpu",
+            "simulation": "particles in a box", "params": {"n": 4096}, "seed": 1, "frames": 3, "frames_written": 3,
+            "frame_size": [64, 48], "steps_per_frame": 2, "steps": 4, "points": 4096, "status": "complete",
+            "error": None, "render": {"gl_renderer": "llvmpipe", "context": "own"}, "wall_s_per_step": 0.002,
+            "files": {"strip": {"file": "strip.png", "frames": [0, 1, 2]}}}
+    (folder / "simulate.json").write_text(json.dumps(meta))
+    return (folder / "strip.png").read_bytes()
+
+
+def test_report_shows_the_strips_of_simulate_folders(tiny_run, tmp_path):
+    png = write_simulation_folder(tmp_path / "sim")
+    out = tmp_path / "report"
+    result = gpgpu("report", "latest", "--db", str(tiny_run), "--out", str(out), "--strip", str(tmp_path / "sim"))
+    assert result.returncode == 0, result.stderr
+    md = (out / "report.md").read_text()
+    assert "## Simulation: particles/sorted-grid on opencl:pocl:cpu" in md
+    assert "frames 0, 1, 2 of 3 (2 steps a frame" in md
+    assert (out / "simulation-1-particles.png").read_bytes() == png
+    assert_self_contained((out / "report.html").read_text(), md, out)
+
+
+def test_report_strip_of_a_folder_simulate_did_not_write_is_one_line(tiny_run, tmp_path):
+    result = gpgpu("report", "latest", "--db", str(tiny_run), "--out", str(tmp_path / "r"), "--strip", str(tmp_path))
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip() and "latest is run" not in ln]
+    assert result.returncode == 2 and len(lines) == 1 and "no simulate.json there" in lines[0], result.stderr
+    assert not (tmp_path / "r").exists()  # nothing written

@@ -445,13 +445,15 @@ def test_every_workload_with_a_simulation_is_listed():
 
 
 def test_the_strip_section_names_no_workload_or_axis():
-    """strip_section is meant to move into the report (readout/report/sections.py, for a
-    `gpgpu report --strip DIR`): it keeps the readout's rule already."""
+    """The simulation section lives in the readout (`gpgpu report --strip DIR`): it keeps the
+    readout's rule of naming no workload or axis."""
+    from gpgpu.readout.report.simulation import simulation_section
+
     import ast
     import inspect
     import textwrap
 
-    tree = ast.parse(textwrap.dedent(inspect.getsource(simulate.strip_section)))
+    tree = ast.parse(textwrap.dedent(inspect.getsource(simulation_section)))
     texts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     names = set(workloads.names()) - {SPEC.name}
     axes = {a for name in [*names, workloads.CEILING] for a in workloads.get(name).axes}

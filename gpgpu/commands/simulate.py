@@ -48,6 +48,7 @@ import numpy as np
 from gpgpu import backends, workloads
 from gpgpu.errors import BadInput, GpgpuError, Skip
 from gpgpu.harness.matrix import matches
+from gpgpu.readout.report.simulation import META_NAME, STRIP_NAME
 from gpgpu.workloads.axes import format_state, parse_set_option
 
 MAX_STRIP_FRAMES = 8
@@ -57,7 +58,7 @@ DEFAULT_SIZE = "640x480"
 DEFAULT_SEED = 1234
 FRAME_NAME = "frame_{:04d}.png"
 FRAME_PATTERN = re.compile(r"^frame_(\d{4,})\.png$")
-STRIP_NAME, META_NAME, HTML_NAME, MARKDOWN_NAME = "strip.png", "simulate.json", "simulate.html", "simulate.md"
+HTML_NAME, MARKDOWN_NAME = "simulate.html", "simulate.md"
 CONTEXTS = ("auto", "shared", "own")
 
 
@@ -551,47 +552,15 @@ def _print_summary(rec: Recording, folder: Path, meta: dict[str, Any], out: Text
               "run did not write", file=err)
 
 
-# ---- the strip as the report shows things ----------------------------------------------------
-def strip_section(meta: dict[str, Any], strip_png: bytes | None):
-    """The run as a report section: the strip (a Figure), what ran and the timings (Tables). Built
-    from simulate.json and strip.png alone, so `gpgpu report` could add it for stored folders."""
-    from gpgpu.readout.report.document import Figure, Section, Table, Text
-
-    title = f"Simulation: {meta['workload']}/{meta['variant']} on {meta['device']}"
-    section = Section(title)
-    strip = (meta.get("files") or {}).get("strip")
-    if strip_png and strip:
-        frames = ", ".join(str(i) for i in strip["frames"])
-        section.add(Figure(STRIP_NAME, strip_png,
-                           f"frames {frames} of {meta['frames_written']} ({meta['steps_per_frame']} steps a frame; "
-                           f"frame 0 the initial state)"))
-    else:
-        section.add(Text("no frame was written", note=True))
-    if meta.get("status") != "complete":
-        section.add(Text(f"{meta.get('status')}: {meta.get('error')}", note=True))
-    params = " ".join(f"{k}={v}" for k, v in meta.get("params", {}).items())
-    rows = [["simulation", meta.get("simulation")], ["params", meta.get("state") or params], ["seed", meta["seed"]],
-            ["device", f"{meta['device']} ({meta.get('device_name')})"],
-            ["frames", f"{meta['frames_written']} of {meta['frames']}, {'x'.join(map(str, meta['frame_size']))}"],
-            ["points", meta.get("points")], ["triangles", meta.get("triangles")], ["steps", meta.get("steps")],
-            ["rendered by", f"{meta['render']['gl_renderer']} ({meta['render']['context']} context)"]]
-    section.add(Table(["", "value"], [r for r in rows if r[1] is not None], caption="what ran"))
-    ms = [["step (median)", meta.get("wall_s_per_step")], *[[f"{k} (median per frame)", v]
-                                                             for k, v in (meta.get("frame_wall_s") or {}).items()]]
-    section.add(Table(["wall time", "ms"], [[k, f"{v * 1e3:.4g}"] for k, v in ms if v is not None],
-                      caption="wall clock (a step includes the device synchronize after each frame's steps)",
-                      numeric=(1,)))
-    return section
-
-
 def _write_page(folder: Path, meta: dict[str, Any]) -> None:
     """simulate.html (self-contained) and simulate.md beside strip.png, by the report's writers."""
     from gpgpu.readout.report import html, markdown
     from gpgpu.readout.report.document import Document
+    from gpgpu.readout.report.simulation import simulation_section
 
     strip = folder / STRIP_NAME
     png = strip.read_bytes() if meta["files"]["strip"] and strip.exists() else None
-    doc = Document(f"gpgpu simulate: {meta['workload']}/{meta['variant']}", [strip_section(meta, png)])
+    doc = Document(f"gpgpu simulate: {meta['workload']}/{meta['variant']}", [simulation_section(meta, png)])
     try:
         (folder / HTML_NAME).write_text(html.render(doc), encoding="utf-8")
         (folder / MARKDOWN_NAME).write_text(markdown.render(doc), encoding="utf-8")

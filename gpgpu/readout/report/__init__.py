@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import results
+from gpgpu.readout.report import document
 
 HTML_NAME = "report.html"
 MARKDOWN_NAME = "report.md"
@@ -34,15 +35,20 @@ def default_out_dir(run: dict) -> Path:
 
 
 def build_report(db_path: str | Path, run: str | int = "latest", out_dir: str | Path | None = None,
-                 baseline: str | int | None = None) -> ReportPaths:
-    """Write report.html (self-contained), report.md and its PNGs into out_dir; returns their paths."""
+                 baseline: str | int | None = None, strips: tuple[str | Path, ...] = ()) -> ReportPaths:
+    """Write report.html (self-contained), report.md and its PNGs into out_dir; returns their paths.
+    `strips`: folders `gpgpu simulate` wrote, each shown as a section with its strip of frames."""
     _require_matplotlib()
-    from gpgpu.readout.report import html, markdown, sections
+    from gpgpu.readout.report import html, markdown, sections, simulation
 
+    folders = [simulation.load_folder(folder) for folder in strips]  # a bad folder fails before any file
     current = load_run(db_path, str(run))
     base = load_run(db_path, str(baseline)) if baseline is not None else None
     out = Path(out_dir) if out_dir is not None else default_out_dir(current)
     doc = sections.build(current, base)
+    for i, (meta, png) in enumerate(folders, 1):
+        name = f"simulation-{i}-{document.slug(meta.get('workload', 'run'))}.png"
+        doc.sections.append(simulation.simulation_section(meta, png, name))
     try:
         out.mkdir(parents=True, exist_ok=True)
         images = []
