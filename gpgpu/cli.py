@@ -370,7 +370,8 @@ def _print_run(run: dict[str, Any], as_json: bool, include_ceilings: bool) -> in
     print()
     print(tables.cells_table(run, include_ceilings))
     print()
-    for block in (*tables.declared_pivot_tables(run), *tables.contrast_tables(run), *tables.accuracy_tables(run)):
+    for block in (*tables.declared_pivot_tables(run), *tables.contrast_tables(run), *tables.accuracy_tables(run),
+                  *filter(None, [tables.telemetry_table(run)])):
         print(block)
         print()
     print(tables.summary_line(run))

@@ -34,8 +34,9 @@ class MeasureConfig:
 
 
 def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dict,
-            config: MeasureConfig) -> dict[str, Any]:
-    """Everything stored for one cell. Never raises for a cell-level problem."""
+            config: MeasureConfig, sampler=None) -> dict[str, Any]:
+    """Everything stored for one cell. Never raises for a cell-level problem. `sampler` (a
+    harness.telemetry.Sampler, NVIDIA GPUs only) records clocks, power and energy while timed."""
     record: dict[str, Any] = {"timer": device.info.timer}
     unavailable = unavailable_host_memory(cell.p, device.info.host_memory)
     if unavailable:  # checked once here, not in every setup
@@ -51,14 +52,14 @@ def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dic
     except Exception as exc:  # a driver or setup error is this cell's failure, not the run's
         return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
     try:
-        return {**record, **_verify_and_time(cell, workload, device, launch, inputs, reference, config)}
+        return {**record, **_verify_and_time(cell, workload, device, launch, inputs, reference, config, sampler)}
     except Skip as skip:
         return {**record, "status": "skipped", "reason": skip.reason}
     except Exception as exc:
         return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
 
 
-def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config) -> dict:
+def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config, sampler=None) -> dict:
     out: dict[str, Any] = {"occupancy": launch.occupancy, "launch_shape": launch.launch_shape}
     if launch.check_context:
         out["check_context"] = launch.check_context
@@ -69,7 +70,12 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
     out["check"] = before.as_dict()
     if not before.ok:
         return {**out, "status": "failed", "reason": f"verification failed before timing: {before.detail}"}
-    samples, walls = _time_kernel(device, launch, config)
+    if sampler is None:
+        samples, walls = _time_kernel(device, launch, config)
+    else:
+        with sampler.window() as window:
+            samples, walls = _time_kernel(device, launch, config)
+        out["telemetry"] = window.summary(launches=len(samples) + config.warmup)
     after = run_and_check(cell, workload, device, launch, inputs, reference)
     out["check_after"] = after.as_dict()
     out["samples"] = samples

@@ -12,6 +12,7 @@ import numpy as np
 
 from gpgpu import backends, plugins, workloads
 from gpgpu.backends import kernelsrc
+from gpgpu.harness import telemetry
 from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads.spec import Cell
 
@@ -55,6 +56,8 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
         return
+    sampler, why_not = telemetry.sampler_for(device.info)
+    device.info.features["telemetry"] = "nvml" if sampler is not None else why_not
     conn.send(("ready", device.info.as_dict()))
     measure = options.get("measure", {})
     cache = InputCache(options["seed"])
@@ -70,11 +73,11 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
             last_workload = cell.workload
         # a workload may impose its own stopping rule (the ceilings: every fraction rests on them)
         config = MeasureConfig.from_dict({**measure, **workloads.get(cell.workload).measure})
-        conn.send(("result", measure_one(cell, device, cache, config)))
+        conn.send(("result", measure_one(cell, device, cache, config, sampler)))
     device.close()
 
 
-def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig) -> dict[str, Any]:
+def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig, sampler=None) -> dict[str, Any]:
     from gpgpu.errors import Skip
 
     workload = workloads.get(cell.workload)
@@ -85,7 +88,7 @@ def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig) 
     except Exception as exc:  # a bad input file or an allocation failure fails this cell only
         return {"status": "failed", "reason": f"inputs could not be made: {type(exc).__name__}: {exc}"[:400],
                 "timer": device.info.timer, "error": {"trace": traceback.format_exc()}}
-    record = measure(cell, workload, device, inputs, reference, config)
+    record = measure(cell, workload, device, inputs, reference, config, sampler)
     record["seed"] = seed
     return record
 

@@ -16,6 +16,7 @@ from typing import Any, Iterable
 from gpgpu import workloads
 from gpgpu.readout import specs
 from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, with_fractions
+from gpgpu.readout.telemetry import throttled
 
 WRAP_MIN = 24  # narrowest a folding column gets
 PIPE_WIDTH = 10_000  # not on a terminal: one line per row, whatever its length (greppable logs)
@@ -107,6 +108,8 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
         if c.get("above_roof"):
             status += f" (above its roof of {c['roof']:.3g}: doubt this figure)"
+        if throttled(c):
+            status += f" (throttled: {throttled(c)})"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
                      _ms(c.get("median_s")), f"{rate:.3g} {_unit(c)}" if rate else "",
                      _pct(c.get("ceiling_fraction")), _pct(c.get("best_fraction")),
@@ -221,6 +224,20 @@ def contrast_table(run: dict[str, Any], workload: str, axis: str, where: dict[st
     chosen = " ".join(f"{k}={v}" for k, v in where.items())
     return render(["device", size_axis, f"fastest {workload} {chosen} (variant, {axis})".replace("  ", " "),
                    "rate", "% ceiling", f"fastest with another {axis}", "its rate"], rows, wrap=(2, 5))
+
+
+def telemetry_table(run: dict[str, Any]) -> str:
+    """Clocks, power, temperature and energy of the cells timed on NVIDIA GPUs ('' where none)."""
+    from gpgpu.readout.telemetry import telemetry_rows
+
+    rows = [[r.device, r.cell, r.state, r.sm_mhz, r.mem_mhz, r.power_w, r.temperature_c,
+             f"{r.energy_mj_per_launch:.3g}" if r.energy_mj_per_launch is not None else "", r.throttled]
+            for r in telemetry_rows(run)]
+    if not rows:
+        return ""
+    return ("clocks and power while timed (NVML)\n"
+            + render(["device", "cell", "state", "SM MHz", "memory MHz", "power W", "temperature C",
+                      "mJ per launch", "throttled"], rows, wrap=(2, 8)))
 
 
 def accuracy_tables(run: dict[str, Any]) -> list[str]:

@@ -18,7 +18,7 @@ def build(run: dict[str, Any], baseline: dict[str, Any] | None = None) -> Docume
     names = _Names()
     doc = Document(f"gpgpu report: run {run['id']} ({run['status']})")
     doc.sections = [summary(run), rooflines(run, names), occupancy(run, names), backends(run, names),
-                    memory(run), correctness(run), accuracy(run), *workload_pictures(run, names)]
+                    memory(run), correctness(run), accuracy(run), clocks(run), *workload_pictures(run, names)]
     if baseline is not None:
         doc.sections.append(baseline_section(run, baseline))
     doc.sections.append(timer_checks(run))
@@ -276,6 +276,24 @@ def accuracy(run: dict[str, Any]) -> Section | None:
         [[r.device, f"{r.workload}/{r.variant}", r.problem, num(r.max_abs_err), num(r.rel_err, 2), num(r.tolerance),
           r.status] for r in rows],
         caption="error against the reference, most accurate first within each problem", numeric=(3, 4, 5)))
+
+
+def clocks(run: dict[str, Any]) -> Section | None:
+    """NVML's clocks, power, temperature and energy around the cells timed on NVIDIA GPUs."""
+    from gpgpu.readout.telemetry import telemetry_rows
+
+    rows = telemetry_rows(run)
+    if not rows:
+        return None
+    throttled = sum(1 for r in rows if r.throttled)
+    section = Section("Clocks and power").add(Text(
+        "Sampled through NVML while each cell was timed (every 5 ms, and at both ends). A cell whose SM clock fell "
+        "below 75 % of its maximum is marked throttled: its time reflects the clock, not only its code. Energy is "
+        f"the driver's counter over the timed launches, gaps included. {throttled} of {len(rows)} cells throttled."))
+    return section.add(Table(
+        ["device", "cell", "state", "SM MHz", "memory MHz", "power W", "temperature C", "mJ per launch", "throttled"],
+        [[r.device, r.cell, r.state, r.sm_mhz, r.mem_mhz, r.power_w, r.temperature_c, num(r.energy_mj_per_launch),
+          r.throttled] for r in rows], caption="NVML readings while timed", numeric=(7,)))
 
 
 def workload_pictures(run: dict[str, Any], names: _Names) -> list[Section]:
