@@ -140,3 +140,16 @@ def test_curve_cells_stay_exact_and_stream_enough_per_launch():
     want = ceiling.fma_reference(x, 2, 4)
     assert want.shape == (8,) and np.allclose(want, want[0])
     assert {c.p["vector_width"] for c in fma} >= {16}
+
+
+def test_a_cell_above_the_roof_of_its_hardware_names_that_roof_when_its_backend_has_none():
+    """A baseline cell (numpy) has no ceiling of its own backend: it is judged against the best roof
+    of its hardware, and the table prints that roof (it printed None and crashed `gpgpu show`)."""
+    from gpgpu.readout import tables
+
+    baseline = {**workload_cell(2**31, 40.0), "device": "numpy:cpu", "workload": "reduce", "variant": "library"}
+    run = {**run_with(*CURVE, baseline), "specs": {}}
+    run["devices"]["numpy:cpu"] = {"hardware": "cpu:h", "timer": "wall"}
+    got = [c for c in ceilings.with_fractions(run) if c["device"] == "numpy:cpu"][0]
+    assert got["roof"] is None and got["above_roof"] and got["doubt_roof"] == pytest.approx(25.0)
+    assert "above its roof of 25: doubt this figure" in tables.cells_table(run)

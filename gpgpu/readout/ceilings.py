@@ -93,7 +93,8 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
 def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
     """The run's cells with `roof` (own backend's, at the cell's working set), `ceiling_fraction`
     (rate over that roof), `best_fraction` (over the best roof any backend of the same hardware
-    reached at that working set) and `above_roof` (a measurement to doubt)."""
+    reached at that working set), `above_roof` (a measurement to doubt) and `doubt_roof` (the roof
+    it is above: its own backend's, or the best of its hardware where its backend has none)."""
     curves = ceiling_curves(run)
     by_hardware: dict[str, list[str]] = defaultdict(list)
     for slug in curves:
@@ -107,10 +108,10 @@ def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
         wide = max((r for r in (roof_at(curves[s].get(kind, []), ws) for s in by_hardware.get(hardware, ())) if r),
                    default=None)
         roof = own or wide
+        above = bool(rate and roof and cell["workload"] != workloads.CEILING and rate > roof * (1 + ABOVE_ROOF_SLACK))
         out.append({**cell,
                     "roof": own,
                     "ceiling_fraction": rate / own if rate and own else None,
                     "best_fraction": rate / wide if rate and wide else None,
-                    "above_roof": bool(rate and roof and cell["workload"] != workloads.CEILING
-                                       and rate > roof * (1 + ABOVE_ROOF_SLACK))})
+                    "above_roof": above, "doubt_roof": roof if above else None})
     return out

@@ -107,7 +107,7 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
         rate = cell_rate(c)
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
         if c.get("above_roof"):
-            status += f" (above its roof of {c['roof']:.3g}: doubt this figure)"
+            status += f" (above its roof of {c['doubt_roof']:.3g}: doubt this figure)"
         if throttled(c):
             status += f" (throttled: {throttled(c)})"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
@@ -204,7 +204,7 @@ def contrast_tables(run: dict[str, Any]) -> list[str]:
 def contrast_table(run: dict[str, Any], workload: str, axis: str, where: dict[str, Any]) -> str:
     size_axis = (specs.problem_axes(run, workload) or ("",))[0]
     cells = [c for c in with_fractions(run) if c["workload"] == workload and c["status"] == "verified"
-             and c.get("gbps") and axis in c["params"]
+             and cell_rate(c) and axis in c["params"]
              and all(c["params"].get(k) == v for k, v in where.items())]
     if not cells:
         return ""
@@ -214,13 +214,14 @@ def contrast_table(run: dict[str, Any], workload: str, axis: str, where: dict[st
         mine = [c for c in cells if c["device"] == device]
         largest = max(c["params"].get(size_axis, 0) for c in mine)
         mine = [c for c in mine if c["params"].get(size_axis, 0) == largest]
-        best = max(mine, key=lambda c: c["gbps"])
+        best = max(mine, key=cell_rate)
         other = [c for c in mine if c["params"][axis] != best["params"][axis]]
-        loser = max(other, key=lambda c: c["gbps"]) if other else None
+        loser = max(other, key=cell_rate) if other else None
+        lost = (f"{cell_rate(loser):.4g} {_unit(loser)} ({cell_rate(loser) / cell_rate(best):.0%} of winner)"
+                if loser else "")
         rows.append([device, specs.format_value(specs.axis_kind(run, workload, size_axis), largest),
-                     _winner(best, axis, launch), f"{best['gbps']:.4g} GB/s", _pct(best.get("ceiling_fraction")),
-                     _winner(loser, axis, launch) if loser else "",
-                     f"{loser['gbps']:.4g} GB/s ({loser['gbps'] / best['gbps']:.0%} of winner)" if loser else ""])
+                     _winner(best, axis, launch), f"{cell_rate(best):.4g} {_unit(best)}",
+                     _pct(best.get("ceiling_fraction")), _winner(loser, axis, launch) if loser else "", lost])
     chosen = " ".join(f"{k}={v}" for k, v in where.items())
     return render(["device", size_axis, f"fastest {workload} {chosen} (variant, {axis})".replace("  ", " "),
                    "rate", "% ceiling", f"fastest with another {axis}", "its rate"], rows, wrap=(2, 5))
@@ -266,10 +267,11 @@ def _winner(cell: dict[str, Any], axis: str, launch: tuple[str, ...]) -> str:
 
 
 def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis: str) -> str:
-    """Per device, the best verified GB/s of each (row, column) pair over every other axis: for
-    blur, variant x radius answers "which memory space wins where"."""
+    """Per device, the best verified rate (GB/s, or GFLOP/s for compute-bound cells) of each
+    (row, column) pair over every other axis: for blur, variant x radius answers "which memory
+    space wins where"."""
     cells = [c for c in with_fractions(run) if c["workload"] == workload and c["status"] == "verified"
-             and c.get("gbps") and column_axis in c["params"]]
+             and cell_rate(c) and column_axis in c["params"]]
     blocks = []
     for device in sorted({c["device"] for c in cells}):
         mine = [c for c in cells if c["device"] == device]
@@ -277,13 +279,13 @@ def pivot_tables(run: dict[str, Any], workload: str, row_axis: str, column_axis:
         best: dict[tuple, dict] = {}
         for c in mine:
             key = (_row_value(c, row_axis), c["params"][column_axis])
-            if key not in best or c["gbps"] > best[key]["gbps"]:
+            if key not in best or cell_rate(c) > cell_rate(best[key]):
                 best[key] = c
         rows = []
         for row in sorted({k[0] for k in best}):
-            rows.append([row, *(f"{best[(row, col)]['gbps']:.3g}" if (row, col) in best else ""
+            rows.append([row, *(f"{cell_rate(best[(row, col)]):.3g}" if (row, col) in best else ""
                                 for col in columns)])
-        title = f"{device}: {workload} GB/s (best over other axes), {row_axis} x {column_axis}"
+        title = f"{device}: {workload} {_unit(mine[0])} (best over other axes), {row_axis} x {column_axis}"
         blocks.append(title + "\n" + render([row_axis, *(f"{column_axis}={v}" for v in columns)], rows))
     return "\n\n".join(blocks)
 

@@ -268,13 +268,15 @@ def _problem_order(problem: tuple) -> tuple:
 # ---- memory strategies ------------------------------------------------------------------------
 @dataclass
 class Pivot:
-    """Best GB/s of each variant at each value of a memory axis, on one device, over the other axes."""
+    """Best rate (GB/s, or GFLOP/s for compute-bound cells) of each variant at each value of a memory
+    axis, on one device, over the other axes."""
 
     device: str
     workload: str
     axis: str
     columns: list[Any]
     rows: list[tuple[str, list[float | None]]]
+    unit: str = "GB/s"
 
 
 def memory_pivots(run: dict[str, Any]) -> list[Pivot]:
@@ -284,19 +286,20 @@ def memory_pivots(run: dict[str, Any]) -> list[Pivot]:
     pivots = [(w, axis) for w in specs.workload_order(run) if w in present
               for axis in specs.readout(run, w).get("pivots", ())]
     for workload, axis in pivots:
-        cells = [c for c in verified if c["workload"] == workload and axis in c["params"] and c.get("gbps")]
+        cells = [c for c in verified if c["workload"] == workload and axis in c["params"] and cell_rate(c)]
         for device in sorted({c["device"] for c in cells}):
             mine = [c for c in cells if c["device"] == device]
             columns = sort_values(c["params"][axis] for c in mine)
             best: dict[tuple, float] = {}
             for c in mine:
                 key = (c["variant"], c["params"][axis])
-                best[key] = max(best.get(key, 0.0), c["gbps"])
+                best[key] = max(best.get(key, 0.0), cell_rate(c))
             variants = sorted({v for v, _ in best})
             if len(columns) < 2 and len(variants) < 2:
                 continue  # a single number: nothing to compare
+            unit = "GFLOP/s" if mine[0].get("traffic_kind") == "fma" else "GB/s"
             out.append(Pivot(device, workload, axis, columns,
-                             [(v, [best.get((v, col)) for col in columns]) for v in variants]))
+                             [(v, [best.get((v, col)) for col in columns]) for v in variants], unit))
     return out
 
 

@@ -83,7 +83,7 @@ def rooflines(run: dict[str, Any], names: _Names) -> Section:
     if doubtful:
         section.add(Table(["device", "cell", "rate", "roof at its working set"],
                           [[c["device"], f"{c['workload']}/{c['variant']}", num(c.get("gbps") or c.get("gflops")),
-                            num(c["roof"])] for c in doubtful],
+                            num(c["doubt_roof"])] for c in doubtful],
                           caption="cells above their roof: measurements to doubt (a timer, a traffic model or a "
                                   "ceiling is wrong for them)", numeric=(2, 3)))
     lines = [line for line in data.rooflines(run) if line.points or line.roofs]
@@ -200,14 +200,14 @@ def _best(cell: dict[str, Any] | None) -> str:
 
 def memory(run: dict[str, Any]) -> Section:
     section = Section("Memory strategies").add(Text(
-        "Device memory spaces are variants; these tables put each variant beside a memory axis (best GB/s "
-        "over the other axes, per device), then host-memory strategies: kernel time beside end-to-end time "
+        "Device memory spaces are variants; these tables put each variant beside a memory axis (best GB/s, or "
+        "GFLOP/s for compute-bound cells, over the other axes, per device), then host-memory strategies: kernel time beside end-to-end time "
         "(upload + kernel + download, synchronized)."))
     pivots = data.memory_pivots(run)
     for p in pivots:
         section.add(Table(["variant", *(f"{p.axis}={v}" for v in p.columns)],
                           [[v, *(num(x) for x in values)] for v, values in p.rows],
-                          caption=f"{p.device}: {p.workload} GB/s, variant x {p.axis}",
+                          caption=f"{p.device}: {p.workload} {p.unit}, variant x {p.axis}",
                           numeric=tuple(range(1, len(p.columns) + 1))))
     rows = data.host_memory_rows(run)
     strategies, swept = data.host_memory_sweeps(rows)
