@@ -1,0 +1,241 @@
+"""particles in GLSL compute (kernels/particles/particles.comp): the passes of particles.cl, one
+shader per entry, on the plan every language shares. The step's constants travel in a uniform
+block (binding 0); a memory barrier separates passes that read what the one before wrote."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gpgpu.backends import occupancy
+from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.particles.geometry import (
+    NEIGHBOUR_CELLS,
+    SCAN_BLOCK,
+    SCAN_ITEMS,
+    SCAN_LOCAL,
+    Plan,
+    cell_list_bytes,
+    max_candidates,
+    own_traffic,
+    pack_state,
+    param_block,
+    plan,
+    require_fits,
+    stored_shape,
+    unpack_state,
+)
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNEL_FILE = "particles/particles.comp"
+VARIANTS = ("brute-force", "atomic-cells", "sorted-grid")
+INVOCATIONS = "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS"
+
+
+# ---- the sorted grid's build ----------------------------------------------------------------
+@dataclass
+class GridBuffers:
+    """What the sorted grid's build writes (order: n uint32, stable by cell id; cell_start: G^3 + 1
+    uint32 offsets, cell_start[G^3] = n) and its scratch."""
+
+    order: Any
+    cell_start: Any
+    count: Any
+    cell_of: Any
+    slot_of: Any
+    unsorted: Any
+    scan_in: list = field(default_factory=list)
+    scan_out: list = field(default_factory=list)
+    sink: Any = None
+    shaders: dict = field(default_factory=dict)
+
+
+def grid_buffers(device, pl: Plan, shader) -> GridBuffers:
+    """The buffers and shaders of the build; `shader(entry, shared_bytes)` builds one entry."""
+    n, cells = max(pl.n, 1), pl.model.cells
+    device.check_storage(4 * (cells + 1), "the grid's cell offsets")
+    grid = GridBuffers(device.empty((n,), np.uint32), device.empty((cells + 1,), np.uint32),
+                       device.empty((cells + 1,), np.uint32), device.empty((n,), np.uint32),
+                       device.empty((n,), np.uint32), device.empty((n,), np.uint32))
+    for size in pl.scan_levels[1:]:
+        grid.scan_in.append(device.empty((size,), np.uint32))
+        grid.scan_out.append(device.empty((size,), np.uint32))
+    grid.sink = device.empty((1,), np.uint32)
+    scan_shared = 4 * (SCAN_BLOCK + SCAN_BLOCK // 32 + SCAN_LOCAL + 1)
+    grid.shaders = {"count": shader("KERNEL_GRID_COUNT"), "scatter": shader("KERNEL_SCATTER"),
+                    "rank": shader("KERNEL_RANK"), "scan": shader("KERNEL_SCAN_BLOCKS", scan_shared),
+                    "add": shader("KERNEL_ADD_OFFSETS")}
+    return grid
+
+
+def build_sorted_grid(device, pl: Plan, bind_params, pos, grid: GridBuffers) -> None:
+    """Dispatch the uniform grid's build from positions `pos` (the plan's layout) into grid.order
+    and grid.cell_start; `bind_params()` binds the parameter block (uniform binding 0).
+
+    To be replaced by the shared grid build of the `sort` workload once it lands. Until then a
+    stable counting sort of our own (see particles.cl): atomic counts and slots, an exclusive scan
+    (scan's Blelloch kernels, ported), a scatter in slot order, then a rank by index within each
+    cell, so the order is stable whatever order the atomics took."""
+    s, groups = grid.shaders, pl.groups
+    device.fill_uint(grid.count, 0, pl.model.cells + 1)
+    bind_params()
+    s["count"].dispatch(groups, {0: pos, 5: grid.count, 6: grid.cell_of, 7: grid.slot_of})
+    device.barrier()
+    ins, outs = [grid.count, *grid.scan_in], [grid.cell_start, *grid.scan_out]
+    for level, size in enumerate(pl.scan_levels):
+        sums = ins[level + 1] if level + 1 < len(ins) else grid.sink
+        s["scan"].dispatch(-(-size // SCAN_BLOCK), {0: ins[level], 1: outs[level], 2: sums}, n=size)
+        device.barrier()
+    for level in range(len(pl.scan_levels) - 2, -1, -1):
+        size = pl.scan_levels[level]
+        s["add"].dispatch(-(-size // SCAN_LOCAL), {1: outs[level], 2: outs[level + 1]}, n=size)
+        device.barrier()
+    bind_params()
+    s["scatter"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.slot_of})
+    device.barrier()
+    s["rank"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.order})
+    device.barrier()
+
+
+# ---- one step ---------------------------------------------------------------------------------
+class Stepper:
+    def __init__(self, device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1):
+        """`x` (positions) sizes the grid gathers' loops against llvmpipe's loop limit; a
+        simulation asks for `loop_margin` times what its initial state needs."""
+        info = device.info
+        self.device, self.pl = device, pl
+        ls = pl.local_size
+        require_local_size(ls, info.max_work_group_size, INVOCATIONS)
+        require_local_size(ls, info.max_work_item_sizes[0], "GL_MAX_COMPUTE_WORK_GROUP_SIZE.x")
+        device.grid(pl.groups)  # a dispatch the device cannot take is a skip, here
+        self._check_loops(x, loop_margin)
+        base = {"SOA": int(pl.soa), "LOCAL_SIZE": ls, "SCAN_LOCAL": SCAN_LOCAL, "SCAN_ITEMS": SCAN_ITEMS}
+
+        def shader(entry: str, shared: int = 0, **extra):
+            return device.build(KERNEL_FILE, {**base, entry: 1, **extra}, shared)
+
+        self.shared = 32 * ls if pl.variant == "brute-force" else 0
+        # through the device (it makes its context current): the block binds as a uniform buffer
+        self.params = device.input_buffer(param_block(pl.model, pl.capacity, pl.write_counts), "copy").arg
+        n = max(pl.n, 1)
+        self.counts = device.empty((n,), np.uint32)
+        self.overflow = None
+        if pl.variant == "brute-force":
+            self.collide = shader("KERNEL_BRUTE", self.shared)
+        elif pl.variant == "atomic-cells":
+            require_fits(cell_list_bytes(pl), info.max_alloc_bytes, f"capacity={pl.capacity} cell lists")
+            self.bin = shader("KERNEL_BIN")
+            self.collide = shader("KERNEL_CELLS")
+            self.count = device.empty((pl.model.cells,), np.uint32)
+            self.items = device.empty((pl.model.cells * pl.capacity,), np.uint32)
+            self.overflow = device.empty((1,), np.uint32)
+        else:
+            require_local_size(SCAN_LOCAL, info.max_work_group_size, INVOCATIONS + " (the counting sort's scan)")
+            self.grid = grid_buffers(device, pl, shader)
+            self.collide = shader("KERNEL_SORTED", REORDERED=int(pl.reorder))
+            if pl.reorder:
+                self.reorder = shader("KERNEL_REORDER")
+                self.sorted = self.state()
+        self.report = device.kernel_report(self.collide)
+
+    def _check_loops(self, x: np.ndarray | None, margin: int) -> None:
+        """llvmpipe ends every loop after 65535 iterations, nested loops counted together."""
+        pl, dev = self.pl, self.device
+        if not dev.info.features.get("loop_limit"):
+            return
+        if pl.variant == "brute-force":
+            dev.require_loop(pl.n + pl.groups, "brute-force's loop over every particle")
+        elif pl.variant == "atomic-cells":
+            dev.require_loop(NEIGHBOUR_CELLS * (1 + pl.capacity), "atomic-cells' walk of 27 cell lists")
+        elif x is not None and len(x):
+            most, candidates = max_candidates(x, pl.model)
+            dev.require_loop(margin * candidates + NEIGHBOUR_CELLS, "sorted-grid's walk of its 27 cells")
+            dev.require_loop(margin * most, "the counting sort's rank within a cell")
+
+    def bind_params(self) -> None:
+        make_current = getattr(self.device, "make_current", None)
+        if make_current is not None:
+            make_current()
+        self.params.bind_to_uniform_block(0)
+
+    def state(self) -> tuple[Any, Any]:
+        shape = stored_shape(max(self.pl.n, 1), self.pl.soa)
+        return self.device.empty(shape, np.float32), self.device.empty(shape, np.float32)
+
+    def upload(self, x: np.ndarray, v: np.ndarray) -> tuple[Any, Any]:
+        return tuple(self.device.input_buffer(pack_state(a, self.pl.soa), "copy").arg for a in (x, v))
+
+    def poison(self, pair) -> None:
+        words = 3 * self.pl.n if self.pl.soa else 4 * self.pl.n
+        for buffer in pair:
+            self.device.fill(buffer, np.nan, max(words, 1))
+
+    def enqueue(self, src, dst) -> None:
+        """One step from src = (pos, vel) into dst."""
+        pl, dev = self.pl, self.device
+        (pos, vel), (pos_out, vel_out) = src, dst
+        out = {2: pos_out, 3: vel_out, 4: self.counts}
+        if pl.variant == "brute-force":
+            self.bind_params()
+            self.collide.dispatch(pl.groups, {0: pos, 1: vel, **out})
+        elif pl.variant == "atomic-cells":
+            dev.fill_uint(self.count, 0, pl.model.cells)
+            dev.fill_uint(self.overflow, 0, 1)
+            self.bind_params()
+            self.bin.dispatch(pl.groups, {0: pos, 5: self.count, 6: self.items, 7: self.overflow})
+            dev.barrier()
+            self.collide.dispatch(pl.groups, {0: pos, 1: vel, **out, 5: self.count, 6: self.items})
+        else:
+            build_sorted_grid(dev, pl, self.bind_params, pos, self.grid)
+            grid = {5: self.grid.cell_start, 6: self.grid.order}
+            self.bind_params()
+            if pl.reorder:
+                spos, svel = self.sorted
+                self.reorder.dispatch(pl.groups, {0: pos, 1: vel, 2: spos, 3: svel, 6: self.grid.order})
+                dev.barrier()
+                self.collide.dispatch(pl.groups, {0: spos, 1: svel, **out, **grid})
+            else:
+                self.collide.dispatch(pl.groups, {0: pos, 1: vel, **out, **grid})
+        dev.barrier()
+
+    def read(self, pair) -> dict[str, np.ndarray]:
+        n, soa, dev = self.pl.n, self.pl.soa, self.device
+        shape = stored_shape(max(n, 1), soa)
+        out = {"x": unpack_state(dev.download(pair[0], shape, np.float32), n, soa),
+               "v": unpack_state(dev.download(pair[1], shape, np.float32), n, soa),
+               "overflow": dev.download(self.overflow, (1,), np.uint32) if self.overflow is not None
+               else np.zeros(1, np.uint32)}
+        if self.pl.write_counts:
+            out["counts"] = dev.download(self.counts, (max(n, 1),), np.uint32)[:n]
+        return out
+
+    def grid_arrays(self) -> dict[str, np.ndarray]:
+        n, cells = self.pl.n, self.pl.model.cells
+        return {"order": self.device.download(self.grid.order, (max(n, 1),), np.uint32)[:n],
+                "cell_start": self.device.download(self.grid.cell_start, (cells + 1,), np.uint32)}
+
+
+def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:
+    return Stepper(device, pl, x, loop_margin)
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    pl = plan(cell)
+    st = Stepper(device, pl, inputs["x"])
+    src = st.upload(inputs["x"], inputs["v"])
+    dst = st.state()
+    st.poison(dst)
+    device.synchronize()
+    report = {k: v for k, v in st.report.items() if k != "shared_bytes"}
+    return Launch(
+        run=lambda: st.enqueue(src, dst),
+        outputs=lambda: st.read(dst),
+        own_traffic=own_traffic(pl),
+        occupancy=occupancy.describe(device.info, pl.local_size, None, st.shared, **report),
+        launch_shape={**pl.launch_shape(), "dispatch": list(device.grid(pl.groups))},
+    )
+
+
+IMPLEMENTATIONS = {name: setup for name in VARIANTS}

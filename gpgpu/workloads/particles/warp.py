@@ -1,0 +1,204 @@
+"""particles in NVIDIA Warp (kernels/particles/particles_warp.py), on the plan every language shares.
+
+Warp runs a CPU kernel on one thread (effective block_dim 1): local_size means nothing there (the
+harness runs the first value swept). The counting sort's scan is warp.utils.array_scan (CUB on
+CUDA, a serial loop on the CPU) over the counters viewed as int32 (array_scan takes int32 and
+float32 only; the counts are below 2^31)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from gpgpu.backends import kernelsrc, occupancy
+from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.particles.geometry import (
+    Plan,
+    cell_list_bytes,
+    own_traffic,
+    pack_state,
+    param_values,
+    plan,
+    require_fits,
+    stored_shape,
+    unpack_state,
+)
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNELS = "particles/particles_warp.py"
+VARIANTS = ("brute-force", "atomic-cells", "sorted-grid")
+
+
+def _kernels():
+    return kernelsrc.warp_module(KERNELS)
+
+
+def params_struct(kernels, pl: Plan):
+    """The Params struct from the plan's parameter values."""
+    import warp as wp
+
+    values = param_values(pl.model, pl.capacity, pl.write_counts)
+    prm = kernels.Params()
+    for name in ("n", "grid", "capacity", "write_counts", "walls", "collider"):
+        setattr(prm, name, int(values[name]))
+    for name in ("dt", "radius", "diam", "diam2", "inv_diam", "half_g", "limit", "drag", "spring", "damping",
+                 "shear", "restitution", "col_r"):
+        setattr(prm, name, float(values[name]))
+    prm.gravity = wp.vec3(values["gx"], values["gy"], values["gz"])
+    prm.wind = wp.vec3(values["wx"], values["wy"], values["wz"])
+    prm.centre = wp.vec3(values["cx"], values["cy"], values["cz"])
+    return prm
+
+
+# ---- the sorted grid's build ----------------------------------------------------------------
+@dataclass
+class GridBuffers:
+    """What the sorted grid's build writes (order: n uint32, stable by cell id; cell_start: G^3 + 1
+    uint32 offsets, cell_start[G^3] = n) and its scratch."""
+
+    order: Any
+    cell_start: Any
+    count: Any
+    cell_of: Any
+    slot_of: Any
+    unsorted: Any
+
+
+def grid_buffers(device, pl: Plan) -> GridBuffers:
+    n, cells = max(pl.n, 1), pl.model.cells
+    return GridBuffers(*(device.empty((size,), np.uint32) for size in (n, cells + 1, cells + 1, n, n, n)))
+
+
+def build_sorted_grid(device, pl: Plan, prm, pos, grid: GridBuffers) -> list[Callable[[], None]]:
+    """The uniform grid's build from positions `pos` (the plan's layout) into grid.order and
+    grid.cell_start, as commands to call in order.
+
+    To be replaced by the shared grid build of the `sort` workload once it lands. Until then a
+    stable counting sort of our own: atomic counts and slots, an exclusive scan of the counts
+    (warp.utils.array_scan), a scatter in slot order, then a rank by index within each cell."""
+    import warp as wp
+
+    k = _kernels()
+    dim, bd = pl.n, pl.local_size
+    count_i32, start_i32 = grid.count.view(wp.int32), grid.cell_start.view(wp.int32)
+    count = device.launch(k.grid_count, dim, [pos, grid.count, grid.cell_of, grid.slot_of, prm], bd)
+    scatter = device.launch(k.grid_scatter, dim, [grid.cell_of, grid.slot_of, grid.cell_start, grid.unsorted, prm], bd)
+    rank = device.launch(k.grid_rank, dim, [grid.cell_of, grid.cell_start, grid.unsorted, grid.order, prm], bd)
+    return [grid.count.zero_, count.launch, lambda: wp.utils.array_scan(count_i32, start_i32, inclusive=False),
+            scatter.launch, rank.launch]
+
+
+# ---- one step ---------------------------------------------------------------------------------
+class Stepper:
+    def __init__(self, device, pl: Plan):
+        import warp as wp
+
+        self.wp, self.device, self.pl = wp, device, pl
+        info = device.info
+        if info.kind != "cpu":
+            require_local_size(pl.local_size, info.max_work_group_size, "Warp's CUDA block limit")
+        self.kernels = k = _kernels()
+        self.dtype = k.LAYOUTS["soa" if pl.soa else "aos"]
+        self.prm = params_struct(k, pl)
+        n = max(pl.n, 1)
+        self.counts = device.empty((n,), np.uint32)
+        self.overflow = None
+        if pl.variant == "atomic-cells":
+            require_fits(cell_list_bytes(pl), info.max_alloc_bytes, f"capacity={pl.capacity} cell lists")
+            self.count = device.empty((pl.model.cells,), np.uint32)
+            self.items = device.empty((pl.model.cells * pl.capacity,), np.uint32)
+            self.overflow = device.empty((1,), np.uint32)
+        if pl.variant == "sorted-grid":
+            self.grid = grid_buffers(device, pl)
+            self.sorted = self.state() if pl.reorder else None
+        self._commands: dict[tuple[int, ...], list] = {}
+        self.block_dim = device.effective_block_dim(pl.local_size)
+
+    def state(self) -> tuple[Any, Any]:
+        wp, pl = self.wp, self.pl
+        shape = stored_shape(max(pl.n, 1), pl.soa)[0]
+        return tuple(wp.empty(shape, dtype=self.dtype, device=self.device.dev) for _ in range(2))
+
+    def upload(self, x: np.ndarray, v: np.ndarray) -> tuple[Any, Any]:
+        wp = self.wp
+        return tuple(wp.array(pack_state(a, self.pl.soa), dtype=self.dtype, device=self.device.dev) for a in (x, v))
+
+    def poison(self, pair) -> None:
+        for a in pair:
+            a.fill_(self.dtype(np.nan) if self.dtype is float else self.dtype(np.nan, np.nan, np.nan, np.nan))
+
+    def commands(self, src, dst) -> list:
+        """The step from src into dst as recorded launches (cached per buffer pair)."""
+        key = (*map(id, src), *map(id, dst))
+        if key not in self._commands:
+            self._commands[key] = self._record(src, dst)
+        return self._commands[key]
+
+    def _record(self, src, dst) -> list:
+        pl, k, dev, prm = self.pl, self.kernels, self.device, self.prm
+        (pos, vel), (pos_out, vel_out) = src, dst
+        dim, bd = pl.n, pl.local_size
+        out = [pos_out, vel_out, self.counts]
+        if pl.variant == "brute-force":
+            return [dev.launch(k.collide_brute, dim, [pos, vel, *out, prm], bd).launch]
+        if pl.variant == "atomic-cells":
+            binning = dev.launch(k.bin_atomic, dim, [pos, self.count, self.items, self.overflow, prm], bd)
+            collide = dev.launch(k.collide_cells, dim, [pos, vel, *out, self.count, self.items, prm], bd)
+            return [self.count.zero_, self.overflow.zero_, binning.launch, collide.launch]
+        commands = build_sorted_grid(dev, pl, prm, pos, self.grid)
+        order, start = self.grid.order, self.grid.cell_start
+        if pl.reorder:
+            spos, svel = self.sorted
+            commands.append(dev.launch(k.reorder, dim, [pos, vel, order, spos, svel, prm], bd).launch)
+            commands.append(dev.launch(k.collide_sorted, dim, [spos, svel, *out, order, start, prm, 1], bd).launch)
+        else:
+            commands.append(dev.launch(k.collide_sorted, dim, [pos, vel, *out, order, start, prm, 0], bd).launch)
+        return commands
+
+    def enqueue(self, src, dst) -> None:
+        for command in self.commands(src, dst):
+            command()
+
+    def read(self, pair) -> dict[str, np.ndarray]:
+        n, soa = self.pl.n, self.pl.soa
+        flat = [np.asarray(a.numpy(), np.float32).reshape(-1)[: (3 * n if soa else 4 * n)].copy() for a in pair]
+        out = {"x": unpack_state(flat[0], n, soa), "v": unpack_state(flat[1], n, soa),
+               "overflow": self.overflow.numpy().copy() if self.overflow is not None else np.zeros(1, np.uint32)}
+        if self.pl.write_counts:
+            out["counts"] = self.counts.numpy()[:n].copy()
+        return out
+
+    def grid_arrays(self) -> dict[str, np.ndarray]:
+        return {"order": self.grid.order.numpy()[: self.pl.n].copy(), "cell_start": self.grid.cell_start.numpy().copy()}
+
+
+def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:
+    """The stepper for a plan (`x` and `loop_margin` size GLSL's loops; unused here)."""
+    return Stepper(device, pl)
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    pl = plan(cell)
+    st = Stepper(device, pl)
+    src = st.upload(inputs["x"], inputs["v"])
+    dst = st.state()
+    st.poison(dst)
+    commands = st.commands(src, dst)  # recorded (and the module loaded) here, untimed
+    device.synchronize()
+
+    def run() -> None:
+        for command in commands:
+            command()
+
+    return Launch(
+        run=run,
+        outputs=lambda: st.read(dst),
+        own_traffic=own_traffic(pl),
+        occupancy=occupancy.describe(device.info, pl.local_size, None, 0, block_dim=st.block_dim),
+        launch_shape={**pl.launch_shape(), "block_dim": st.block_dim},
+    )
+
+
+IMPLEMENTATIONS = {name: setup for name in VARIANTS}
