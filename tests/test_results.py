@@ -62,3 +62,18 @@ def test_a_cell_that_failed_after_timing_keeps_no_performance_figure(tmp_path):
     row = sqlite3.connect(tmp_path / "r.sqlite").execute(
         "SELECT median_s, gbps, own_gbps, samples, reason FROM cells").fetchone()
     assert row[:4] == (None, None, None, None) and "drift" in row[4]
+
+
+def test_a_workload_unit_of_work_is_stored_and_printed_per_second():
+    """nbody counts interactions (n^2 a step): the cells table prints them per second beside
+    GFLOP/s, scaled to a readable prefix; a cell without a unit of its own prints nothing more."""
+    from gpgpu.readout.tables import work_rate
+    from gpgpu.workloads import get
+
+    spec = get("nbody")
+    cell = Cell("nbody", "naive", "opencl:x:cpu", (("n", 4096),))
+    assert spec.work(cell).count == 4096 ** 2 and spec.work(cell).unit == "interactions"
+    stored = {"median_s": 4096 ** 2 / 3.54e9, "detail": {"work": {"count": 4096 ** 2, "unit": "interactions"}}}
+    assert work_rate(stored) == " (3.54 G interactions/s)"
+    assert work_rate({"median_s": 1e-3, "detail": {}}) == ""
+    assert get("reduce").work(Cell("reduce", "coarsened", "opencl:x:cpu", (("n", 8),))) is None

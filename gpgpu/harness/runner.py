@@ -228,6 +228,9 @@ def _measure_all(results, run_id, todo, skips, options, total, on_progress, fing
                         measured_ceilings[cell.key()] = record
                 spec = workloads.get(cell.workload)
                 traffic = spec.traffic(cell) if record.get("status") == "verified" else None
+                work = spec.work(cell) if traffic is not None else None
+                if work is not None:
+                    record = {**record, "work": {"count": work.count, "unit": work.unit}}
                 results.add_cell(run_id, cell, record, traffic)
                 done += 1
                 if on_progress:

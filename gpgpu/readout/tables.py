@@ -111,11 +111,22 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
         if throttled(c):
             status += f" (throttled: {throttled(c)})"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),
-                     _ms(c.get("median_s")), f"{rate:.3g} {_unit(c)}" if rate else "",
+                     _ms(c.get("median_s")), (f"{rate:.3g} {_unit(c)}" if rate else "") + work_rate(c),
                      _pct(c.get("ceiling_fraction")), _pct(c.get("best_fraction")),
                      _ms(c.get("e2e_median_s")) + (" (< kernel)" if _below_kernel(c) else ""), status])
     return render(["device", "variant", "state", "median ms", "rate", "% ceiling", "% best",
                    "end-to-end ms", "verified"], rows, wrap=(2, 8))
+
+
+def work_rate(cell: dict[str, Any]) -> str:
+    """' (3.54 G interactions/s)': the workload's own unit of work per second, where it has one."""
+    work = (cell.get("detail") or {}).get("work")
+    if not work or not cell.get("median_s"):
+        return ""
+    per_s = work["count"] / cell["median_s"]
+    scale, prefix = next(((s, p) for s, p in ((1e12, "T"), (1e9, "G"), (1e6, "M"), (1e3, "k")) if per_s >= s),
+                         (1.0, ""))
+    return f" ({per_s / scale:.3g} {prefix} {work['unit']}/s)".replace("  ", " ")
 
 
 def _below_kernel(cell: dict[str, Any]) -> bool:

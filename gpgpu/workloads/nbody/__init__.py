@@ -55,7 +55,7 @@ import math
 import numpy as np
 
 from gpgpu.workloads.axes import Axis
-from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Work, Workload
 
 SOFTENING = 0.1
 EPS2 = float(np.float32(SOFTENING * SOFTENING))  # the float32 value every kernel adds
@@ -123,6 +123,10 @@ class NBody(Workload):
         20 flops per interaction."""
         n = cell.p["n"]
         return Traffic(bytes_read=32 * n, bytes_written=32 * n, flops=FLOPS_PER_INTERACTION * n * n, kind="fma")
+
+    def work(self, cell: Cell) -> Work:
+        """Interactions per step, n^2 (the CUDA sample's figure of merit)."""
+        return Work(cell.p["n"] ** 2, "interactions")
 
 
 def initial_state(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:

@@ -71,7 +71,7 @@ import numpy as np
 
 from gpgpu.workloads.axes import Axis
 from gpgpu.workloads.particles import model as particle_model
-from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Work, Workload
 
 AXES = [
     Axis("n", "count", (2**16,), minimum=1, maximum=2**22, help="particles (any n >= 1)"),
@@ -128,6 +128,10 @@ class Particles(Workload):
         """Compulsory: positions and velocities read once and written once."""
         n = int(cell.p["n"])
         return Traffic(bytes_read=STATE_BYTES * n, bytes_written=STATE_BYTES * n, kind="copy")
+
+    def work(self, cell: Cell) -> Work:
+        """Particles advanced per step (the CUDA sample's particle-steps/s)."""
+        return Work(int(cell.p["n"]), "particle-steps")
 
 
 WORKLOAD = Particles(
