@@ -277,3 +277,115 @@ def test_simulate_cloth_renders_frames(tmp_path, capsys):
     assert meta["render"]["kind"] == "mesh" and meta["triangles"] == 2 * (dim - 1) ** 2
     assert meta["points"] == dim * dim and meta["nonfinite_positions"] == 0
     assert all((tmp_path / f"frame_{i:04d}.png").exists() for i in range(3))
+
+
+# ---- xpbd -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("dim", [3, 4, 5, 17, 32])
+def test_xpbd_colouring_holds_every_spring_once_and_no_colour_shares_a_particle(dim):
+    pairs, kinds, offsets = model.colouring(dim)
+    again = model._colouring.__wrapped__(dim)  # deterministic: computed afresh, the same arrays
+    assert all(np.array_equal(a, b) for a, b in zip((pairs, kinds, offsets), again))
+    want_pairs, want_kinds = model.springs(dim)
+    def as_set(p, k):
+        return sorted((min(i, j), max(i, j), int(kind)) for (i, j), kind in zip(p.tolist(), k.tolist()))
+
+    assert as_set(pairs, kinds) == as_set(want_pairs, want_kinds)
+    assert offsets[0] == 0 and offsets[-1] == len(pairs) and np.all(np.diff(offsets) > 0)
+    assert len(offsets) - 1 <= 16
+    for c in range(len(offsets) - 1):
+        ends = pairs[offsets[c]:offsets[c + 1]].reshape(-1)
+        assert len(np.unique(ends)) == len(ends), f"colour {c} touches a particle twice"
+
+
+def test_xpbd_reference_is_sequential_gauss_seidel():
+    """The vectorised colour update equals projecting the springs one by one in colour order."""
+    dim = 6
+    x0, v0 = model.initial_state(dim, False)
+    px, pv = model.xpbd_advance64(x0, v0, dim, 2)
+    w = x0[:, 3].astype(np.float64)
+    x, v = x0[:, :3].astype(np.float64), v0[:, :3].astype(np.float64)
+    pairs, kinds, _ = model.colouring(dim)
+    for _ in range(2):
+        vp = v + np.array([0.0, model.GRAVITY * model.DT, 0.0]) * (w > 0)[:, None]
+        p = x + vp * model.DT * (w > 0)[:, None]
+        for (i, j), kind in zip(pairs, kinds):
+            d = p[i] - p[j]
+            length = np.linalg.norm(d)
+            lam = -(length - model.REST[kind]) / (w[i] + w[j] + model.ALPHA / model.DT ** 2)
+            p[i] += w[i] * lam * d / length
+            p[j] -= w[j] * lam * d / length
+        v = np.where((w > 0)[:, None], (p - x) / model.DT, v)
+        x = p
+    assert np.allclose(px, x, rtol=0, atol=1e-12) and np.allclose(pv, v, rtol=0, atol=1e-8)
+
+
+XPBD_PATHS = [{}, {"layout": "soa"}, {"launch": "replay"}, {"collider": "sphere"}]
+
+
+@pytest.mark.parametrize("backend", KERNEL_BACKENDS)
+@pytest.mark.parametrize("dim, substeps, path", [(17, 1, {}), (32, 16, {})] + [(17, 16, p) for p in XPBD_PATHS[1:]],
+                         ids=lambda p: "-".join(f"{k}={v}" for k, v in p.items()) if isinstance(p, dict) else str(p))
+def test_xpbd_matches_its_float64_reference(backend, dim, substeps, path):
+    cell, inputs, launch, _, device = prepare(backend, "xpbd", dim=dim, substeps=substeps, **path)
+    check = SPEC.check(cell, inputs, SPEC.reference(cell.p, inputs), run_once(launch, device))
+    print(f"{backend} xpbd dim={dim} substeps={substeps} {path}: {check.detail}")
+    assert check.ok, check.detail
+
+
+@pytest.mark.parametrize("backend", KERNEL_BACKENDS)
+def test_xpbd_is_bit_reproducible_and_keeps_its_pins(backend):
+    cell, inputs, launch, carry, device = prepare(backend, "xpbd", dim=32, substeps=16, collider="sphere")
+    first = run_once(launch, device)
+    again = run_once(launch, device)
+    _, _, fresh, _, _ = prepare(backend, "xpbd", dim=32, substeps=16, collider="sphere")
+    third = run_once(fresh, device)
+    for name in ("x", "v"):
+        assert np.array_equal(first[name].view(np.uint32), again[name].view(np.uint32))
+        assert np.array_equal(first[name].view(np.uint32), third[name].view(np.uint32))
+    for _ in range(3):
+        launch.run()
+        carry()
+    out = run_once(launch, device)
+    pins = model.pinned(32)
+    assert np.array_equal(out["x"][pins].view(np.uint32), inputs["x"][pins].view(np.uint32))
+    assert np.array_equal(out["v"][pins].view(np.uint32), inputs["v"][pins].view(np.uint32))
+    assert np.count_nonzero(np.any(out["x"] != inputs["x"], axis=1)) == 32 * 32 - len(pins)
+
+
+def skipping_colour(colour: int):
+    """model.colouring with one colour's springs left out: a Gauss-Seidel sweep that skips it."""
+    def colouring(dim):
+        pairs, kinds, offsets = model.colouring(dim)
+        keep = np.ones(len(pairs), bool)
+        keep[offsets[colour]:offsets[colour + 1]] = False
+        sizes = np.delete(np.diff(offsets), colour)
+        return pairs[keep], kinds[keep], np.concatenate([[0], np.cumsum(sizes)])
+    return colouring
+
+
+@pytest.mark.parametrize("backend", KERNEL_BACKENDS)
+@pytest.mark.parametrize("wrong", ["alpha-doubled", "colour-skipped"])
+def test_a_wrong_xpbd_fails_the_check(backend, wrong, monkeypatch):
+    """The bound catches a real error: the kernels built with twice the compliance, or run with one
+    colour's launch left out (the reference unchanged)."""
+    import importlib
+    import types
+
+    from gpgpu.workloads.cloth import geometry
+
+    device_of(backend)
+    impl = importlib.import_module(f"gpgpu.workloads.cloth.{backend}")
+    if wrong == "alpha-doubled":
+        original = geometry.constants
+        doubled = lambda pl: {**original(pl), "ALPHA_TILDE": 2 * model.ALPHA_TILDE}  # noqa: E731
+        monkeypatch.setattr(geometry, "constants", doubled)
+        if hasattr(impl, "constants"):
+            monkeypatch.setattr(impl, "constants", doubled)
+    else:
+        fake = types.SimpleNamespace(**{k: getattr(model, k) for k in dir(model) if not k.startswith("__")})
+        fake.colouring = skipping_colour(15)  # the last colour: anti-diagonal shear, odd x
+        monkeypatch.setattr(impl, "model", fake)
+    cell, inputs, launch, _, device = prepare(backend, "xpbd", dim=17, substeps=16)
+    check = SPEC.check(cell, inputs, SPEC.reference(cell.p, inputs), run_once(launch, device))
+    print(f"{backend} xpbd {wrong}: {check.detail}")
+    assert not check.ok, check.detail

@@ -305,3 +305,87 @@ void stencil_local(const __global float* restrict x, const __global float* restr
     FOR_NEIGHBOURS(FROM_TILE)
     FINISH(i, xi, vi, force);
 }
+
+// ---- XPBD (the xpbd variant; model.py's xpbd_substep64) --------------------------------------
+// Per substep: xpbd_predict (p = x + (v + g dt) dt for a moving particle, into the destination
+// positions), xpbd_colour once per colour (springs[begin .. begin + count): no particle twice in
+// one colour, so p is updated in place without races), xpbd_velocity (the sphere projects p, then
+// v = (p - x) INV_DT). One Gauss-Seidel iteration: lambda is 0 when a constraint is projected, so
+// dlambda = -C / (w_i + w_j + ALPHA_TILDE). Injected: ALPHA_TILDE_BITS, INV_DT_BITS.
+#define ALPHA_TILDE CONST(ALPHA_TILDE_BITS)
+#define INV_DT CONST(INV_DT_BITS)
+
+__kernel void xpbd_predict(const __global float* restrict x, const __global float* restrict v,
+                           __global float* restrict p) {
+    int i = get_global_id(0);
+    if (i >= N) return;
+    Vec xi, vi;
+    load(&xi, x, i);
+    load(&vi, v, i);
+    if (xi.w > 0.0f) {
+        float vy = vi.y + GRAVITY * DT;
+        xi.x = xi.x + vi.x * DT;
+        xi.y = xi.y + vy * DT;
+        xi.z = xi.z + vi.z * DT;
+    }
+    store(p, i, &xi);
+}
+
+__kernel void xpbd_colour(__global float* restrict p, const __global uint2* restrict springs,
+                          const __global float* restrict rest, int begin, int count) {
+    int s = get_global_id(0);
+    if (s >= count) return;
+    s += begin;
+    uint2 ij = springs[s];
+    int i = ij.x, j = ij.y;
+    Vec pi, pj;
+    load(&pi, p, i);
+    load(&pj, p, j);
+    float dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+    float l = SQRT(dx * dx + dy * dy + dz * dz);
+    if (!(l > 0.0f)) return;  // coincident ends: no direction (never on this cloth)
+    float dl = -(l - rest[s]) / ((pi.w + pj.w) + ALPHA_TILDE);
+    float k = dl / l;
+    if (pi.w > 0.0f) {
+        float a = pi.w * k;
+        pi.x = pi.x + a * dx;
+        pi.y = pi.y + a * dy;
+        pi.z = pi.z + a * dz;
+        store(p, i, &pi);
+    }
+    if (pj.w > 0.0f) {
+        float b = pj.w * k;
+        pj.x = pj.x - b * dx;
+        pj.y = pj.y - b * dy;
+        pj.z = pj.z - b * dz;
+        store(p, j, &pj);
+    }
+}
+
+__kernel void xpbd_velocity(const __global float* restrict x, const __global float* restrict v,
+                            __global float* restrict p, __global float* restrict v_out) {
+    int i = get_global_id(0);
+    if (i >= N) return;
+    Vec xi, vi, pi;
+    load(&xi, x, i);
+    load(&vi, v, i);
+    load(&pi, p, i);
+    if (xi.w > 0.0f) {
+#if COLLIDE
+        float cx = CONST(SPHERE_X_BITS), cy = CONST(SPHERE_Y_BITS), cz = CONST(SPHERE_Z_BITS);
+        float qx = pi.x - cx, qy = pi.y - cy, qz = pi.z - cz;
+        float dist = SQRT(qx * qx + qy * qy + qz * qz);
+        if (dist < SPHERE_R && dist > 0.0f) {
+            float inv = 1.0f / dist;
+            pi.x = cx + (qx * inv) * SPHERE_R;
+            pi.y = cy + (qy * inv) * SPHERE_R;
+            pi.z = cz + (qz * inv) * SPHERE_R;
+            store(p, i, &pi);
+        }
+#endif
+        vi.x = (pi.x - xi.x) * INV_DT;
+        vi.y = (pi.y - xi.y) * INV_DT;
+        vi.z = (pi.z - xi.z) * INV_DT;
+    }
+    store(v_out, i, &vi);
+}

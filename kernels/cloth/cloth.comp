@@ -6,7 +6,10 @@
 // GL_NV_shader_atomic_float, 2: GL_EXT_shader_atomic_float; scatter only), the float32 constants as
 // bit patterns (KE_BITS ... SPHERE_R_BITS, see cloth.cl), the binding points B_X_IN, B_V_IN,
 // B_X_OUT, B_V_OUT, B_F, B_TOPO0, B_TOPO1, and one entry: KERNEL_SCATTER, KERNEL_INTEGRATE,
-// KERNEL_GATHER_CSR, KERNEL_STENCIL or KERNEL_STENCIL_LOCAL.
+// KERNEL_GATHER_CSR, KERNEL_STENCIL or KERNEL_STENCIL_LOCAL; or for xpbd KERNEL_XPBD with one of
+// KERNEL_XPBD_PREDICT, KERNEL_XPBD_COLOUR (with COLOUR_BEGIN, COLOUR_COUNT: its springs) or
+// KERNEL_XPBD_VELOCITY, the bindings B_X_IN, B_V_IN, B_P, B_V_OUT, B_TOPO0, B_TOPO1 and
+// ALPHA_TILDE_BITS, INV_DT_BITS.
 // 1-D shaders take their flat index from a 2-D dispatch (the host folds the groups into
 // GL_MAX_COMPUTE_WORK_GROUP_COUNT) and guard it against N or M; nothing else is a uniform.
 
@@ -46,13 +49,23 @@ layout(local_size_x = LOCAL_SIZE) in;
 #define COMPONENT(i, c) (4 * (i) + (c))
 #endif
 
+#if !defined(KERNEL_XPBD_COLOUR)
 layout(std430, binding = B_X_IN) readonly buffer XIn { STATE x_in[]; };
 layout(std430, binding = B_V_IN) readonly buffer VIn { STATE v_in[]; };
-#if !defined(KERNEL_SCATTER) && (FUSED || defined(KERNEL_INTEGRATE))
+#endif
+#if defined(KERNEL_XPBD)
+// xpbd: the destination positions p, written by the predict, updated in place by the colours and
+// the sphere, and the destination velocities
+layout(std430, binding = B_P) buffer P { STATE p[]; };
+#if defined(KERNEL_XPBD_VELOCITY)
+layout(std430, binding = B_V_OUT) writeonly buffer VOut { STATE v_out[]; };
+#endif
+#elif !defined(KERNEL_SCATTER) && (FUSED || defined(KERNEL_INTEGRATE))
 layout(std430, binding = B_X_OUT) writeonly buffer XOut { STATE x_out[]; };
 layout(std430, binding = B_V_OUT) writeonly buffer VOut { STATE v_out[]; };
 #endif
-#if defined(KERNEL_SCATTER)
+#if defined(KERNEL_XPBD)
+#elif defined(KERNEL_SCATTER)
 layout(std430, binding = B_F) buffer F { float f[]; };  // added to atomically, component by component
 #elif defined(KERNEL_INTEGRATE) || !FUSED
 layout(std430, binding = B_F) buffer F { STATE f[]; };
@@ -213,5 +226,72 @@ void main() {
     vec3 force = vec3(0.0);
     FOR_NEIGHBOURS(FROM_TILE)
     FINISH(i, xi, vi, force);
+}
+#endif
+
+// ---- XPBD (cloth.cl's xpbd_* kernels, the same operation order) -------------------------------
+#if defined(KERNEL_XPBD)
+#define ALPHA_TILDE CONST(ALPHA_TILDE_BITS)
+#define INV_DT CONST(INV_DT_BITS)
+#endif
+
+#if defined(KERNEL_XPBD_PREDICT)
+void main() {
+    uint i = flat_index();
+    if (i >= uint(N)) return;
+    vec4 xi = LOAD(x_in, i), vi = LOAD(v_in, i);
+    if (xi.w > 0.0) {
+        float vy = vi.y + GRAVITY * DT;
+        xi = vec4(xi.x + vi.x * DT, xi.y + vy * DT, xi.z + vi.z * DT, xi.w);
+    }
+    STORE(p, i, xi);
+}
+#endif
+
+#if defined(KERNEL_XPBD_COLOUR)
+layout(std430, binding = B_TOPO0) readonly buffer Springs { uvec2 springs[]; };
+layout(std430, binding = B_TOPO1) readonly buffer Rest { float rest[]; };
+void main() {
+    uint s = flat_index();
+    if (s >= uint(COLOUR_COUNT)) return;
+    s += uint(COLOUR_BEGIN);
+    uint i = springs[s].x, j = springs[s].y;
+    vec4 pi = LOAD(p, i), pj = LOAD(p, j);
+    float dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+    float l = sqrt(dx * dx + dy * dy + dz * dz);
+    if (!(l > 0.0)) return;  // coincident ends: no direction (never on this cloth)
+    float dl = -(l - rest[s]) / ((pi.w + pj.w) + ALPHA_TILDE);
+    float k = dl / l;
+    if (pi.w > 0.0) {
+        float a = pi.w * k;
+        STORE(p, i, vec4(pi.x + a * dx, pi.y + a * dy, pi.z + a * dz, pi.w));
+    }
+    if (pj.w > 0.0) {
+        float b = pj.w * k;
+        STORE(p, j, vec4(pj.x - b * dx, pj.y - b * dy, pj.z - b * dz, pj.w));
+    }
+}
+#endif
+
+#if defined(KERNEL_XPBD_VELOCITY)
+void main() {
+    uint i = flat_index();
+    if (i >= uint(N)) return;
+    vec4 xi = LOAD(x_in, i), vi = LOAD(v_in, i), pi = LOAD(p, i);
+    if (xi.w > 0.0) {
+#if COLLIDE
+        vec3 centre = vec3(CONST(SPHERE_X_BITS), CONST(SPHERE_Y_BITS), CONST(SPHERE_Z_BITS));
+        vec3 q = pi.xyz - centre;
+        float dist = sqrt(q.x * q.x + q.y * q.y + q.z * q.z);
+        if (dist < SPHERE_R && dist > 0.0) {
+            float inv = 1.0 / dist;
+            pi = vec4(centre.x + (q.x * inv) * SPHERE_R, centre.y + (q.y * inv) * SPHERE_R,
+                      centre.z + (q.z * inv) * SPHERE_R, pi.w);
+            STORE(p, i, pi);
+        }
+#endif
+        vi = vec4((pi.x - xi.x) * INV_DT, (pi.y - xi.y) * INV_DT, (pi.z - xi.z) * INV_DT, vi.w);
+    }
+    STORE(v_out, i, vi);
 }
 #endif

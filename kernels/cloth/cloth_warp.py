@@ -13,6 +13,8 @@ exactly the values the reference uses. Forces are a flat float array indexed lik
 - gather_csr: per particle over the CSR adjacency (row offsets, neighbours, rest lengths).
 - stencil: per particle on the grid, the 12 neighbours implicit in (x, y), a 2-D launch (Warp
   linearises it row by row: its blocks are runs of block_dim particles along x, not 2-D tiles).
+- xpbd_predict, xpbd_colour (one launch per colour: dim = the colour's spring count, its first
+  spring as `begin`), xpbd_velocity: the XPBD substep of cloth.cl's xpbd_* kernels.
 Warp has no addressable shared memory in SIMT kernels, so the local-tile stencil has no twin here.
 """
 
@@ -37,6 +39,8 @@ class Model:
     dim: wp.int32
     n: wp.int32
     m: wp.int32
+    alpha_tilde: wp.float32  # xpbd: compliance 1/k_e over dt^2
+    inv_dt: wp.float32  # xpbd: 960, exact
 
 
 @wp.func
@@ -224,5 +228,64 @@ def kernels(soa: bool, collide: bool, fused: bool, clear: bool):
         force = neighbour(x, v, xi, vi, ix, iy, 0, 2, p.rest_bend, p, force)
         finish(i, xi, vi, force, x_out, v_out, f, p)
 
+    # ---- XPBD (cloth.cl's xpbd_* kernels, the same operation order) ----
+    @wp.kernel(module="unique", enable_backward=False)
+    def xpbd_predict(x: State, v: State, p_out: State, p: Model):
+        i = wp.tid()
+        xi = load(x, i, p.n)
+        vi = load(v, i, p.n)
+        out = xi
+        if xi[3] > 0.0:
+            vy = vi[1] + p.gravity * p.dt
+            out = wp.vec4(xi[0] + vi[0] * p.dt, xi[1] + vy * p.dt, xi[2] + vi[2] * p.dt, xi[3])
+        store(p_out, i, p.n, out)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def xpbd_colour(q: State, springs: wp.array[wp.int32], rest: wp.array[wp.float32], begin: int, p: Model):
+        s = wp.tid() + begin
+        i = springs[2 * s]
+        j = springs[2 * s + 1]
+        pi = load(q, i, p.n)
+        pj = load(q, j, p.n)
+        dx = pi[0] - pj[0]
+        dy = pi[1] - pj[1]
+        dz = pi[2] - pj[2]
+        length = wp.sqrt(dx * dx + dy * dy + dz * dz)
+        if length > 0.0:  # coincident ends: no direction (never on this cloth)
+            dl = -(length - rest[s]) / ((pi[3] + pj[3]) + p.alpha_tilde)
+            k = dl / length
+            if pi[3] > 0.0:
+                a = pi[3] * k
+                store(q, i, p.n, wp.vec4(pi[0] + a * dx, pi[1] + a * dy, pi[2] + a * dz, pi[3]))
+            if pj[3] > 0.0:
+                b = pj[3] * k
+                store(q, j, p.n, wp.vec4(pj[0] - b * dx, pj[1] - b * dy, pj[2] - b * dz, pj[3]))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def xpbd_velocity(x: State, v: State, q: State, v_out: State, p: Model):
+        i = wp.tid()
+        xi = load(x, i, p.n)
+        vi = load(v, i, p.n)
+        pi = load(q, i, p.n)
+        out = vi
+        if xi[3] > 0.0:
+            px = pi[0]
+            py = pi[1]
+            pz = pi[2]
+            if wp.static(collide):
+                qx = px - p.centre[0]
+                qy = py - p.centre[1]
+                qz = pz - p.centre[2]
+                dist = wp.sqrt(qx * qx + qy * qy + qz * qz)
+                if dist < p.radius and dist > 0.0:
+                    inv = 1.0 / dist
+                    px = p.centre[0] + (qx * inv) * p.radius
+                    py = p.centre[1] + (qy * inv) * p.radius
+                    pz = p.centre[2] + (qz * inv) * p.radius
+                    store(q, i, p.n, wp.vec4(px, py, pz, pi[3]))
+            out = wp.vec4((px - xi[0]) * p.inv_dt, (py - xi[1]) * p.inv_dt, (pz - xi[2]) * p.inv_dt, vi[3])
+        store(v_out, i, p.n, out)
+
     return {"springs_scatter": springs_scatter, "integrate": integrate, "gather_csr": gather_csr,
-            "stencil": stencil}
+            "stencil": stencil, "xpbd_predict": xpbd_predict, "xpbd_colour": xpbd_colour,
+            "xpbd_velocity": xpbd_velocity}

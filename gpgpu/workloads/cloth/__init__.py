@@ -20,6 +20,7 @@ as a float4 per particle (`layout=aos`, a GPU's one 16-byte load) or as rows of 
 (`layout=soa`, what PoCL vectorises across work-items; llvmpipe measures faster with aos). The
 baselines: benchmark_cloth_numpy's formulation (np.add.at scatter, float32; `library`) and the
 installed warp package's benchmark_cloth_numpy.py class itself (`warp-example`), timed alike.
+`xpbd` integrates the same cloth another way (below): its own reference and bound.
 
 Check. Every output must be finite; the inverse masses (x.w) and the pinned particles' positions and
 velocities must come back bit for bit. Positions and velocities are compared with the float64
@@ -39,6 +40,37 @@ V_ULPS = 4 roundings of V per substep. Scatter (float atomics in any order) is h
 (its sums differ in order only), never to bit equality. Measured (tests/test_cloth.py prints them):
 positions at 0.1 of tol_x after one substep and after a frame, velocities at ~0.02 of tol_v (the
 springs' e_v / e_x is ~60 /s, not 490), on every backend and variant alike.
+
+xpbd (Macklin, Mueller, Chentanez 2016) is another integrator of the same cloth, checked against its
+own float64 reference (model.xpbd_substep64, the same colour order): per substep v += g dt, p = x +
+v dt (moving particles), then each spring as a distance constraint C = |p_i - p_j| - L0 with
+compliance alpha = 1/k_e (alpha_tilde = alpha / dt^2 = 921.6), one Gauss-Seidel iteration a substep
+(lambda starts at 0 each substep, so dlambda = -C / (w_i + w_j + alpha_tilde) and no lambda is
+kept), p_i += w_i dlambda n, p_j -= w_j dlambda n, then the sphere projects p, and v = (p - x) 960,
+x = p. No damping (k_d unused). The springs are coloured (model.colouring: 16 colours by spring
+family and the parity of its start, mod 2 or mod 4 for bend), one launch per colour in a fixed
+order, the predict and the velocity update one launch each: within a colour no particle is touched
+twice, so a colour's result does not depend on the order its springs run in (bit-reproducible), and
+the float64 reference doing the colours in the same order computes the same function. With
+w alpha_tilde^-1 ~ 0.01 XPBD's single iteration moves a particle by ~ w k_e C dt^2, what the explicit
+spring does, but it stays stable at any stiffness.
+Its bound: a substep rounds each particle's position at most 14 times (the prediction and up to
+12 corrections), each corrections ~1e-3 of X, so the errors are roundings of X with random sign:
+their sum has a standard deviation under one ulp <= 2 u X (measured: 2.1 to 2.5 u X after one
+substep). The velocity v = (p - x) / dt turns a position error r into r / dt, and the next
+position carries it on (x' = 2 p - x, Verlet's form): after N substeps e_v <= sum r_n / dt and
+e_x <= sum (N - n + 1) r_n. Adding substep errors of R = XPBD_ULPS u X as if all had one sign:
+
+    tol_x = (XPBD_ULPS N (N + 1) / 2 + 4) u X,   tol_v = (XPBD_ULPS N + 4) u X / dt + (V_ULPS N + 4) u V
+
+(XPBD_ULPS = 2; about 3.5 standard deviations of the random sum at N = 16, 3 at N = 1: a
+statistical bound, not a worst case, which would be 14 roundings a substep and no catch at 128^2).
+The projections do not amplify an error: each moves p_i by a fraction w / (w_i + w_j + alpha_tilde)
+<= 0.02 of its constraint's change. Measured (tests/test_cloth.py prints them), the same bits on
+PoCL, llvmpipe and warp:cpu: positions at 0.09 to 0.34 of tol_x, velocities at 0.08 to 0.34 of tol_v
+(3^2 to 32^2, one substep and a frame, sphere, soa, replay). Caught: alpha doubled at 14 x tol_x,
+the last colour skipped at 21 x (17^2, a frame, every backend); at 128^2 a float32 NumPy twin of the
+kernels put those at 1.8 x and 3 x, itself at 0.18.
 """
 
 from __future__ import annotations
@@ -56,6 +88,7 @@ U = 2.0**-24
 X_ULPS = 2
 V_ULPS = 4
 OMEGA = 500.0  # 1/s: the springs' highest frequency, 490 /s (model.py), rounded up
+XPBD_ULPS = 2  # xpbd: a substep's rounding of a position, in u X (one ulp, one standard deviation)
 
 AXES = [
     Axis("dim", "int", (128,), minimum=3, maximum=2048,
@@ -94,6 +127,12 @@ VARIANTS = [
             "cl_ext_float_atomics or NVIDIA's red.global.add.f32; GLSL GL_NV/EXT_shader_atomic_float), then an "
             "integrate pass that also clears the forces; order-dependent sums, never bit-reproducible",
             ("local_size", "layout", "launch"), traits=frozenset({"atomic"})),
+    Variant("xpbd", "XPBD (Macklin et al. 2016): every spring a distance constraint of compliance 1/k_e, "
+            "one Gauss-Seidel iteration a substep over 16 colours of springs (no two of a colour share a "
+            "particle; one launch each, per spring, in a fixed order), between a predict and a velocity "
+            "launch; undamped. No fusion axis: each colour must see the whole previous colour's positions, "
+            "so the colours are launches of their own",
+            ("local_size", "layout", "launch"), traits=frozenset({"xpbd"})),
     Variant("library", "benchmark_cloth_numpy's formulation in float32 NumPy: the spring list evaluated "
             "vectorised, np.add.at scattering the forces, then the Euler step (and the collider's "
             "projection), per frame returning the positions", baseline=True),
@@ -112,23 +151,29 @@ class Cloth(Workload):
     def reference(self, params: dict, inputs: dict) -> dict:
         dim = params["dim"]
         collider = model.sphere(dim) if params["collider"] == "sphere" else None
-        x, v = model.advance64(inputs["x"], inputs["v"], dim, params["substeps"], collider,
-                               gravity_of(inputs))
+        x, v = model.advance64(inputs["x"], inputs["v"], dim, params["substeps"], collider, gravity_of(inputs))
         return {"x": x, "v": v}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               context: dict | None = None) -> Check:
+        xpbd = self.variant(cell.variant).has("xpbd")
+        if xpbd:
+            reference = xpbd_reference(cell.p, inputs, reference)
         return check_state(cell.p["dim"], cell.p["substeps"], inputs, reference, outputs,
-                           self.variant(cell.variant).tolerance)
+                           self.variant(cell.variant).tolerance, xpbd)
 
     def traffic(self, cell: Cell) -> Traffic:
         """Compulsory: each substep reads and writes every particle's position and velocity
         (xyz, float32: 24 bytes each way); flops as geometry.FLOPS_PER_SPRING per spring and
-        FLOPS_PER_PARTICLE per particle, each substep."""
+        FLOPS_PER_PARTICLE per particle, each substep (xpbd: FLOPS_PER_CONSTRAINT and
+        FLOPS_PER_XPBD_PARTICLE)."""
         dim, steps = cell.p["dim"], cell.p["substeps"]
         n, m = dim * dim, model.spring_count(dim)
-        return Traffic(bytes_read=24 * n * steps, bytes_written=24 * n * steps,
-                       flops=steps * (geometry.FLOPS_PER_SPRING * m + geometry.FLOPS_PER_PARTICLE * n), kind="copy")
+        if self.variant(cell.variant).has("xpbd"):  # its own arithmetic: a constraint a spring
+            flops = steps * (geometry.FLOPS_PER_CONSTRAINT * m + geometry.FLOPS_PER_XPBD_PARTICLE * n)
+        else:
+            flops = steps * (geometry.FLOPS_PER_SPRING * m + geometry.FLOPS_PER_PARTICLE * n)
+        return Traffic(bytes_read=24 * n * steps, bytes_written=24 * n * steps, flops=flops, kind="copy")
 
     def work(self, cell: Cell) -> Work:
         """Particles advanced, summed over the cell's substeps (frames/s = this / dim^2 / 16)."""
@@ -140,15 +185,32 @@ def gravity_of(inputs: dict) -> float:
     return float(inputs.get("gravity", model.GRAVITY))
 
 
-def tolerances(dim: int, substeps: int, reference: dict) -> tuple[float, float]:
-    """(tol_x, tol_v) of the module docstring."""
+def xpbd_reference(params: dict, inputs: dict, reference: dict) -> dict:
+    """The float64 XPBD reference of the cell's inputs. The harness computes one reference per input
+    state (shared by every variant), the explicit one: the XPBD one is computed here the first time
+    an xpbd cell is checked and kept in that reference dict for the next."""
+    key = ("xpbd", params["substeps"])
+    if key not in reference:
+        collider = model.sphere(params["dim"]) if params["collider"] == "sphere" else None
+        x, v = model.xpbd_advance64(inputs["x"], inputs["v"], params["dim"], params["substeps"], collider,
+                                    gravity_of(inputs))
+        reference[key] = {"x": x, "v": v}
+    return reference[key]
+
+
+def tolerances(dim: int, substeps: int, reference: dict, xpbd: bool = False) -> tuple[float, float]:
+    """(tol_x, tol_v) of the module docstring (the explicit integrator's, or xpbd's)."""
     scale_x = max(float(np.abs(reference["x"]).max()), model.side(dim))
     scale_v = max(float(np.abs(reference["v"]).max()), abs(model.GRAVITY) * model.DT)
+    if xpbd:
+        tol_x = (XPBD_ULPS * substeps * (substeps + 1) / 2 + 4) * U * scale_x
+        return tol_x, (XPBD_ULPS * substeps + 4) * U * scale_x / model.DT + (V_ULPS * substeps + 4) * U * scale_v
     tol_x = (X_ULPS * substeps + 4) * U * scale_x
     return tol_x, OMEGA * tol_x + (V_ULPS * substeps + 4) * U * scale_v
 
 
-def check_state(dim: int, substeps: int, inputs: dict, reference: dict, outputs: dict, floor: float = 0.0) -> Check:
+def check_state(dim: int, substeps: int, inputs: dict, reference: dict, outputs: dict, floor: float = 0.0,
+                xpbd: bool = False) -> Check:
     n = dim * dim
     x = np.asarray(outputs["x"], np.float32).reshape(-1, 4)
     v = np.asarray(outputs["v"], np.float32).reshape(-1, 4)
@@ -171,7 +233,7 @@ def check_state(dim: int, substeps: int, inputs: dict, reference: dict, outputs:
         i = int(pins[np.flatnonzero(moved)[0]])
         return Check(False, math.inf, math.inf, 0.0, f"pinned particle {i} changed: x {x0[i, :3]} -> {x[i, :3]}, "
                      f"v {v0[i, :3]} -> {v[i, :3]} (must be bit-exact)")
-    tol_x, tol_v = tolerances(dim, substeps, reference)
+    tol_x, tol_v = tolerances(dim, substeps, reference, xpbd)
     scale = max(float(np.abs(reference["x"]).max()), model.side(dim))
     tol_x, tol_v = max(tol_x, floor * scale), max(tol_v, floor * scale)
     ex = np.abs(x[:, :3].astype(np.float64) - reference["x"]).max(1)

@@ -29,6 +29,8 @@ HALO = 2  # bend springs reach two particles away
 FLOPS_PER_SPRING = 34  # x_ij, v_ij (6), |x_ij| (6), 1/l, d (3), c, d . v_ij (5), k_e c + k_d dc/dt (3), f_s (3), +- (6)
 FLOPS_PER_PARTICLE = 12  # the Euler step (the collider's projection not counted)
 SPLIT_GROUP = 64  # work-group of the integrate pass that follows a stencil's force pass
+FLOPS_PER_CONSTRAINT = 27  # xpbd: d (3), |d| (6), C, w_i + w_j + alpha~, dlambda (2), s, w s (2), +- d w s (12)
+FLOPS_PER_XPBD_PARTICLE = 13  # xpbd: predict (v_y + g dt, x + v dt: 7), v = (p - x) 960 (6)
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,17 @@ class Plan:
         return self.local_size if not self.stencil else SPLIT_GROUP
 
     @property
+    def xpbd(self) -> bool:
+        return self.variant == "xpbd"
+
+    @property
+    def colours(self) -> int:
+        return len(model.colouring(self.dim)[2]) - 1
+
+    @property
     def launches_per_substep(self) -> int:
+        if self.xpbd:
+            return 2 + self.colours  # predict, the colours, the velocity update
         return 1 if self.fused else 2
 
     def grid_2d(self) -> tuple[int, int]:
@@ -72,7 +84,11 @@ class Plan:
         shape = {"particles": self.n, "springs": self.springs, "substeps": self.substeps,
                  "launches": self.substeps * self.launches_per_substep, "fused": self.fused,
                  "replay": self.replay, "layout": "soa" if self.soa else "aos", "gravity": self.gravity}
-        if self.stencil:
+        if self.xpbd:
+            offsets = model.colouring(self.dim)[2]
+            shape.update(local_size=self.local_size, colours=self.colours, iterations=1,
+                         colour_springs=[int(c) for c in offsets[1:] - offsets[:-1]])
+        elif self.stencil:
             shape.update(group=list(self.group), grid=list(self.grid_2d()))
             if not self.fused:
                 shape["integrate_group"] = SPLIT_GROUP
@@ -85,7 +101,7 @@ class Plan:
 
 def plan(cell: Cell, gravity: float = model.GRAVITY) -> Plan:
     p = cell.p
-    scatter = cell.variant == "scatter-atomic"
+    scatter = cell.variant in ("scatter-atomic", "xpbd")  # never fused (xpbd: a launch per colour)
     fused = (not scatter) and p.get("fusion", "fused") == "fused"
     return Plan(cell.variant, p["dim"], p["substeps"], p["collider"] == "sphere", fused,
                 p.get("launch", "each") == "replay", p.get("layout", "aos") == "soa", p.get("local_size", 128),
@@ -127,7 +143,7 @@ def constants(pl: Plan) -> dict[str, float]:
     return {"KE": model.KE, "KD": model.KD, "DT": model.DT, "GRAVITY": pl.gravity,
             "REST_STRUCT": model.REST[0], "REST_SHEAR": model.REST[1], "REST_BEND": model.REST[2],
             "SPHERE_X": float(centre[0]), "SPHERE_Y": float(centre[1]), "SPHERE_Z": float(centre[2]),
-            "SPHERE_R": radius}
+            "SPHERE_R": radius, "ALPHA_TILDE": model.ALPHA_TILDE, "INV_DT": float(model.INV_DT)}
 
 
 def defines(pl: Plan) -> dict[str, object]:
@@ -167,6 +183,13 @@ def own_traffic(pl: Plan) -> Traffic:
     each end's position and velocity read, 12 bytes of read-modify-write at each end), the forces
     of a split pass (written, then read and, for scatter, cleared)."""
     n, m, steps = pl.n, pl.springs, pl.substeps
+    if pl.xpbd:
+        # predict: x, v read, p written; each constraint: its pair and rest length, both ends' p read
+        # and written; the velocity update: x, v, p read, p and v written
+        read = 2 * STATE_BYTES * n + (8 + 4 + 2 * STATE_BYTES) * m + 3 * STATE_BYTES * n
+        written = STATE_BYTES * n + 2 * STATE_BYTES * m + 2 * STATE_BYTES * n
+        flops = steps * (FLOPS_PER_CONSTRAINT * m + FLOPS_PER_XPBD_PARTICLE * n)
+        return Traffic(steps * read, steps * written, flops, kind="copy")
     state = 2 * STATE_BYTES * n
     read, written = state, state  # every substep reads and writes x and v
     if pl.variant == "gather-csr":

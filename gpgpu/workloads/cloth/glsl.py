@@ -15,6 +15,10 @@ cell) may rebind those points in between.
 Float atomics for scatter-atomic: GL_NV_shader_atomic_float or GL_EXT_shader_atomic_float's
 atomicAdd on a float in a storage buffer; without either, core GLSL has none and the variant is
 skipped with that reason.
+
+xpbd (prepare_xpbd): a program per colour with its spring range compiled in (COLOUR_BEGIN,
+COLOUR_COUNT: no uniforms, as everywhere here), the predict and velocity programs, a barrier after
+every dispatch; replay as above, with its own eight binding points.
 """
 
 from __future__ import annotations
@@ -65,6 +69,8 @@ def prepare(cell: Cell, device, inputs: dict) -> tuple[Launch, Callable[[], None
     the next frame goes on from it (what a simulation steps with)."""
     info = device.info
     pl = plan(cell, gravity_of(inputs))
+    if pl.xpbd:
+        return prepare_xpbd(cell, device, inputs, pl)
     shared = check_launch(pl, info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
                           "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
     scatter = cell.variant == "scatter-atomic"
@@ -204,4 +210,111 @@ def topology_buffers(device, variant: str, dim: int) -> tuple:
     return tuple(device.input_buffer(a, "copy").arg for a in arrays)
 
 
-IMPLEMENTATIONS = {name: setup for name in ENTRIES}
+# xpbd: binding points of its kernels (launch=each), and one per buffer (replay: the initial
+# state, both halves of the pair, the coloured springs and their rest lengths)
+XPBD_FIXED = {"B_X_IN": 0, "B_V_IN": 1, "B_P": 2, "B_V_OUT": 3, "B_TOPO0": 4, "B_TOPO1": 5}
+XPBD_REPLAY = {"x": {-1: 0, 0: 2, 1: 4}, "v": {-1: 1, 0: 3, 1: 5}, "topo": (6, 7)}
+
+
+def prepare_xpbd(cell: Cell, device, inputs: dict, pl) -> tuple[Launch, Callable[[], None]]:
+    """xpbd: per substep the predict (into the destination positions), one dispatch per colour
+    (its spring range compiled in: COLOUR_BEGIN, COLOUR_COUNT), the velocity pass; a memory barrier
+    after each. launch=replay as for the other variants: a program per (kernel, colour, pair half)
+    with its binding points compiled in, every buffer bound once a frame."""
+    info = device.info
+    check_launch(pl, info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
+                 "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
+    if pl.replay:
+        bindings = int(device.ctx.info.get(GL_MAX_SHADER_STORAGE_BUFFER_BINDINGS, 0) or 0)
+        if bindings < 8:
+            raise Skip(f"replay binds the frame's 8 buffers at once; {info.name} has {bindings} storage-buffer "
+                       "binding points")
+    n = pl.n
+    for name in ("x", "v"):
+        device.check_storage(16 * n, f"the {name} state")
+    base = {**defines(pl), "FUSED": 0, "CLEAR_FORCES": 0, "FLOAT_ATOMICS": 0, "KERNEL_XPBD": 1}
+    state = {("x", -1): device.input_buffer(to_layout(inputs["x"], pl.soa), "copy").arg,
+             ("v", -1): device.input_buffer(to_layout(inputs["v"], pl.soa), "copy").arg}
+    for half in (0, 1):
+        for name in ("x", "v"):
+            state[(name, half)] = device.empty((4 * n,), np.float32)
+            device.fill_uint(state[(name, half)], 0xFFFFFFFF, 4 * n)  # poisoned: NaN
+    pairs, kinds, offsets = model.colouring(pl.dim)
+    topology = tuple(device.input_buffer(a, "copy").arg
+                     for a in (pairs.astype(np.uint32), model.rest_lengths(kinds)))
+    particle_grid = device.grid(-(-n // pl.local_size))
+    colours = [(int(b), int(e - b)) for b, e in zip(offsets[:-1], offsets[1:])]
+    # (entry, extra defines, grid, source, destination) of each dispatch of the frame
+    launches = []
+    for src, dst in pingpong(pl.substeps):
+        launches.append(("KERNEL_XPBD_PREDICT", {}, particle_grid, src, dst))
+        for begin, count in colours:
+            launches.append(("KERNEL_XPBD_COLOUR", {"COLOUR_BEGIN": begin, "COLOUR_COUNT": count},
+                             device.grid(-(-count // pl.local_size)), src, dst))
+        launches.append(("KERNEL_XPBD_VELOCITY", {}, particle_grid, src, dst))
+
+    def program(entry: str, extra: dict, points: dict):
+        return device.build(KERNEL_FILE, {**base, entry: 1, **extra, **points}, 0)
+
+    if pl.replay:
+        def points_of(src: int, dst: int) -> dict:
+            return {"B_X_IN": XPBD_REPLAY["x"][src], "B_V_IN": XPBD_REPLAY["v"][src], "B_P": XPBD_REPLAY["x"][dst],
+                    "B_V_OUT": XPBD_REPLAY["v"][dst], "B_TOPO0": XPBD_REPLAY["topo"][0],
+                    "B_TOPO1": XPBD_REPLAY["topo"][1]}
+        prepared = [(program(entry, extra, points_of(src, dst)), grid) for entry, extra, grid, src, dst in launches]
+        every = {XPBD_REPLAY[name][k]: state[(name, k)] for name in ("x", "v") for k in (-1, 0, 1)}
+        every.update(dict(zip(XPBD_REPLAY["topo"], topology)))
+        ctx = device.ctx
+
+        def run() -> None:
+            device.make_current()
+            for point, buffer in every.items():
+                buffer.bind_to_storage_buffer(point)
+            for prog, grid in prepared:
+                prog.shader.run(*grid)
+                ctx.memory_barrier()
+            device.check_error(f"the frame's {len(prepared)} dispatches")
+    else:
+        def buffers_of(src: int, dst: int) -> dict:
+            return {XPBD_FIXED["B_X_IN"]: state[("x", src)], XPBD_FIXED["B_V_IN"]: state[("v", src)],
+                    XPBD_FIXED["B_P"]: state[("x", dst)], XPBD_FIXED["B_V_OUT"]: state[("v", dst)],
+                    XPBD_FIXED["B_TOPO0"]: topology[0], XPBD_FIXED["B_TOPO1"]: topology[1]}
+        prepared = [(program(entry, extra, XPBD_FIXED), grid, buffers_of(src, dst))
+                    for entry, extra, grid, src, dst in launches]
+
+        def run() -> None:
+            for prog, grid, buffers in prepared:
+                for point, buffer in buffers.items():
+                    buffer.bind_to_storage_buffer(point)
+                prog.run_groups(*grid)
+                device.barrier()
+
+    out_x, out_v = state[("x", final(pl.substeps))], state[("v", final(pl.substeps))]
+    positions = np.empty(4 * n, np.float32)
+
+    def end_to_end() -> None:
+        run()
+        device.download(out_x, (4 * n,), np.float32, out=positions)  # the frame's read-back
+
+    def carry() -> None:
+        device.make_current()
+        device.barrier()
+        device.ctx.copy_buffer(state[("x", -1)], out_x)
+        device.ctx.copy_buffer(state[("v", -1)], out_v)
+
+    report = device.kernel_report(prepared[1][0])  # a colour's
+    return Launch(
+        run=run,
+        outputs=lambda: {"x": from_layout(device.download(out_x, (4 * n,), np.float32), n, pl.soa),
+                         "v": from_layout(device.download(out_v, (4 * n,), np.float32), n, pl.soa)},
+        end_to_end=end_to_end,
+        own_traffic=own_traffic(pl),
+        occupancy=occupancy.describe(info, pl.local_size, None, 0,
+                                     **{k: v for k, v in report.items() if k != "shared_bytes"}),
+        launch_shape={**pl.launch_shape(), "dispatch": list(particle_grid),
+                      "replay": ("programs with their bindings compiled in, buffers bound once a frame, then "
+                                 "glUseProgram + glDispatchCompute + glMemoryBarrier" if pl.replay else False)},
+    ), carry
+
+
+IMPLEMENTATIONS = {name: setup for name in (*ENTRIES, "xpbd")}

@@ -240,3 +240,92 @@ def triangles(dim: int) -> np.ndarray:
     i = np.arange(dim * dim)[keep]
     a, b, c, d = i - dim - 1, i - dim, i, i - 1  # (x-1, y-1), (x, y-1), (x, y), (x-1, y)
     return np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], 1).reshape(-1, 3).astype(np.uint32)
+
+
+# ---- XPBD (the `xpbd` variant) ----------------------------------------------------------------
+# Macklin, Mueller, Chentanez 2016. Every spring is a distance constraint C = |p_i - p_j| - L0 with
+# compliance alpha = 1/k_e; alpha_tilde = alpha / dt^2 = 921.6 (the float32 constant the kernels use
+# is that value rounded once). One Gauss-Seidel iteration a substep, so lambda, reset to 0 every
+# substep, is 0 when each constraint is projected: dlambda = -C / (w_i + w_j + alpha_tilde), and no
+# lambda is stored. No damping (k_d is not used): the constraints are undamped.
+ALPHA = 1.0 / KE
+ALPHA_TILDE = ALPHA / (DT * DT)
+INV_DT = FPS * SUBSTEPS  # 960, exact in float32: v = (p - x) * INV_DT
+# The spring families of the grid (DIRECTIONS order) and how many colours each takes: spring
+# (ix, iy) -> (ix + dx, iy + dy) gets colour (coordinate mod q) within its family, the coordinate
+# being ix for the x-reaching families (and both diagonals), iy for the y-only ones. Two springs of a
+# family that share a particle start 1 (structural, shear) or 2 (bend) apart along that coordinate,
+# so q = 2 (structural, shear) and q = 4 (bend: starts 2 apart share a particle) separate them.
+COLOUR_FAMILIES = ((0, 1, 0, "x", 2), (0, 2, 2, "x", 4), (1, 0, 0, "y", 2), (2, 0, 2, "y", 4),
+                   (1, 1, 1, "x", 2), (1, -1, 1, "x", 2))  # (dy, dx, kind, coordinate, q)
+
+
+@functools.lru_cache(maxsize=8)
+def _colouring(dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    iy, ix = np.divmod(np.arange(dim * dim), dim)
+    pairs, kinds, offsets = [], [], [0]
+    for dy, dx, kind, coord, q in COLOUR_FAMILIES:
+        valid = (ix + dx >= 0) & (ix + dx < dim) & (iy + dy < dim)
+        start = np.flatnonzero(valid)
+        along = (ix if coord == "x" else iy)[start]
+        for r in range(q):
+            s = start[along % q == r]  # ascending start index within the colour
+            if not len(s):
+                continue  # a colour with no spring (small grids) is dropped, not launched
+            pairs.append(np.stack([s, s + dy * dim + dx], 1))
+            kinds.append(np.full(len(s), kind, np.uint8))
+            offsets.append(offsets[-1] + len(s))
+    out = (np.concatenate(pairs).astype(np.int32), np.concatenate(kinds), np.asarray(offsets, np.int64))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+def colouring(dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every spring once, grouped by colour: (m, 2) int32 pairs (i the spring's start, j = i +
+    dy dim + dx), (m,) uint8 kinds, and (colours + 1,) offsets (colour c is pairs[offsets[c]:
+    offsets[c + 1]]). Colours in COLOUR_FAMILIES order, residue r = 0 .. q - 1 within each (16 on
+    a grid of 5 x 5 and more; empty ones dropped). No two springs of a colour share a particle."""
+    return _colouring(dim)
+
+
+def xpbd_substep64(x: np.ndarray, v: np.ndarray, w: np.ndarray, dim: int, collider,
+                   gravity: float = GRAVITY) -> None:
+    """One XPBD substep in place on float64 (n, 3) x and v, (n,) inverse masses: predict, the
+    colours in order (within one, no particle is touched twice: a vectorised update is exact),
+    the sphere's projection of the predicted positions, then v = (p - x) / dt, x = p. A pinned
+    particle (w = 0) keeps its x and v."""
+    pairs, kinds, offsets = colouring(dim)
+    rest = np.asarray(REST, np.float64)[kinds]
+    moving = w > 0
+    vp = v.copy()
+    vp[moving, 1] += gravity * DT
+    p = x + vp * DT * moving[:, None]
+    for c in range(len(offsets) - 1):
+        sl = slice(offsets[c], offsets[c + 1])
+        i, j = pairs[sl, 0], pairs[sl, 1]
+        d = p[i] - p[j]
+        length = np.sqrt((d * d).sum(1))
+        dl = -(length - rest[sl]) / (w[i] + w[j] + ALPHA_TILDE)
+        s = (dl / length)[:, None] * d
+        p[i] += w[i][:, None] * s
+        p[j] -= w[j][:, None] * s
+    if collider is not None:
+        centre, radius = collider
+        q = p - np.asarray(centre, np.float64)
+        dist = np.sqrt((q * q).sum(1))
+        inside = moving & (dist < radius) & (dist > 0)
+        p[inside] = np.asarray(centre, np.float64) + radius * q[inside] / dist[inside][:, None]
+    v[moving] = (p[moving] - x[moving]) * INV_DT
+    x[moving] = p[moving]
+
+
+def xpbd_advance64(x: np.ndarray, v: np.ndarray, dim: int, substeps: int, collider=None,
+                   gravity: float = GRAVITY) -> tuple[np.ndarray, np.ndarray]:
+    """`substeps` float64 XPBD substeps from float32 (n, 4) x (inverse mass in w) and v; returns
+    float64 (n, 3) positions and velocities."""
+    w = np.asarray(x[:, 3], np.float64)
+    px, pv = np.asarray(x[:, :3], np.float64).copy(), np.asarray(v[:, :3], np.float64).copy()
+    for _ in range(substeps):
+        xpbd_substep64(px, pv, w, dim, collider, gravity)
+    return px, pv

@@ -9,6 +9,10 @@ setting, not the per-launch enqueue. Recording the frame into a command buffer
 (cl_khr_command_buffer, OpenCL 3.0) would remove that too; pyopencl has no binding for it, so it is
 not used even where a device lists the extension (launch_shape says whether this one does).
 
+xpbd: 18 launches a substep (predict, 16 colours, velocity; 288 a frame), each colour's spring range
+passed as two int arguments; on PoCL the frame is launch-bound (replay, which only drops the
+argument setting, saves about a third of it at 128^2).
+
 Float atomics for scatter-atomic: cl_ext_float_atomics where the device has it, NVIDIA's
 red.global.add.f32 through inline PTX on NVIDIA (its OpenCL has no float-atomic extension), else a
 compare-and-swap loop over the float's bits (OpenCL 1.2). On PoCL the square root is
@@ -139,6 +143,9 @@ def topology_buffers(device, variant: str, dim: int) -> tuple:
         rows, cols, kinds = model.csr(dim)
         edges = np.stack([cols, model.rest_lengths(kinds).view(np.uint32)], 1)
         return upload(device, rows), upload(device, np.ascontiguousarray(edges))
+    if variant == "xpbd":
+        pairs, kinds, _ = model.colouring(dim)
+        return upload(device, pairs.astype(np.uint32)), upload(device, model.rest_lengths(kinds))
     return ()
 
 
@@ -147,12 +154,22 @@ def round_up(count: int, group: int) -> int:
 
 
 def frame_launches(pl: Plan, variant: str, state_in, pairs, forces, topology) -> list:
-    """(kernel, global size, local size, arguments) of every launch of the frame, in order."""
+    """(kernel, global size, local size, arguments) of every launch of the frame, in order. xpbd:
+    the predict writes the destination positions, the colours update them in place (their spring
+    range as two int arguments), the velocity pass writes the destination velocities."""
     out = []
     one_d = ((round_up(pl.n, pl.integrate_group),), (pl.integrate_group,))
     for src, dst in pingpong(pl.substeps):
         xs, vs = state_in if src < 0 else pairs[src]
         xd, vd = pairs[dst]
+        if variant == "xpbd":
+            offsets = model.colouring(pl.dim)[2]
+            out.append(("xpbd_predict", *one_d, (xs, vs, xd)))
+            for begin, end in zip(offsets[:-1], offsets[1:]):
+                out.append(("xpbd_colour", (round_up(int(end - begin), pl.local_size),), (pl.local_size,),
+                            (xd, *topology, np.int32(begin), np.int32(end - begin))))
+            out.append(("xpbd_velocity", *one_d, (xs, vs, xd, vd)))
+            continue
         if variant == "scatter-atomic":
             out.append(("springs_scatter", (round_up(pl.springs, pl.local_size),), (pl.local_size,),
                         (xs, vs, *topology, forces)))
@@ -171,4 +188,4 @@ def frame_launches(pl: Plan, variant: str, state_in, pairs, forces, topology) ->
     return out
 
 
-IMPLEMENTATIONS = {name: setup for name in ("scatter-atomic", "gather-csr", "stencil", "stencil-local")}
+IMPLEMENTATIONS = {name: setup for name in ("scatter-atomic", "gather-csr", "stencil", "stencil-local", "xpbd")}

@@ -8,6 +8,8 @@ Warp's CPU device replay is skipped with that reason.
 Warp runs a CPU kernel on one thread (effective block_dim 1): local_size and group mean nothing
 there (the harness runs the first value swept). On CUDA a 1-D kernel's block is local_size threads
 and the stencil's is group's width x height threads of a launch Warp linearises row by row.
+xpbd: predict, one launch per colour (dim = its spring count, its first spring as an argument),
+velocity: 288 launches a frame, what a CUDA graph (launch=replay) is for on a GPU.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ def model_struct(module, pl):
     p.centre = wp.vec3(c["SPHERE_X"], c["SPHERE_Y"], c["SPHERE_Z"])
     p.radius = float(np.float32(c["SPHERE_R"]))
     p.dim, p.n, p.m = pl.dim, pl.n, pl.springs
+    p.alpha_tilde, p.inv_dt = (float(np.float32(c[k])) for k in ("ALPHA_TILDE", "INV_DT"))
     return p
 
 
@@ -94,6 +97,13 @@ def prepare(cell: Cell, device, inputs: dict) -> tuple[Launch, Callable[[], None
     for src, dst in pingpong(pl.substeps):
         xs, vs = (x0, v0) if src < 0 else (pairs[src][0][1], pairs[src][1][1])
         xd, vd = pairs[dst][0][1], pairs[dst][1][1]
+        if cell.variant == "xpbd":
+            offsets = model.colouring(pl.dim)[2]
+            launches.append((kernels["xpbd_predict"], n, [xs, vs, xd, p], block_integrate))
+            for begin, end in zip(offsets[:-1], offsets[1:]):
+                launches.append((kernels["xpbd_colour"], int(end - begin), [xd, *topology, int(begin), p], block_1d))
+            launches.append((kernels["xpbd_velocity"], n, [xs, vs, xd, vd, p], block_integrate))
+            continue
         if scatter:
             launches.append((kernels["springs_scatter"], pl.springs, [xs, vs, *topology, forces, p], block_1d))
         elif cell.variant == "gather-csr":
@@ -163,10 +173,13 @@ def topology_arrays(device, variant: str, dim: int) -> list:
     if variant == "gather-csr":
         rows, cols, kinds = model.csr(dim)
         return [put(rows.astype(np.int32)), put(cols.astype(np.int32)), put(model.rest_lengths(kinds))]
+    if variant == "xpbd":
+        pairs, kinds, _ = model.colouring(dim)
+        return [put(pairs.reshape(-1).astype(np.int32)), put(model.rest_lengths(kinds))]
     return []
 
 
-IMPLEMENTATIONS = {name: setup for name in ("scatter-atomic", "gather-csr", "stencil")}
+IMPLEMENTATIONS = {name: setup for name in ("scatter-atomic", "gather-csr", "stencil", "xpbd")}
 UNSUPPORTED = {"stencil-local": "not written for Warp: Warp has no addressable shared memory in SIMT kernels, only "
                                 "block-wide tiles (a halo tile would be a 2-D wp.tile_load per block read back "
                                 "element by element, one thread per block on warp:cpu); the stencil variant reads "
