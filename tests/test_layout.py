@@ -45,6 +45,11 @@ def test_layers_import_only_downward():
     assert not wrong, "\n".join(wrong)
 
 
+# gpgpu/workloads/shared holds pieces several workloads use (the uniform grid's build): it is no
+# workload, any workload may import it, and it imports no workload itself
+SHARED = "shared"
+
+
 def test_no_workload_imports_another():
     wrong = []
     for folder in (PACKAGE / "workloads").iterdir():
@@ -54,9 +59,16 @@ def test_no_workload_imports_another():
             for module in imports(path):
                 parts = module.split(".")
                 if len(parts) > 2 and parts[1] == "workloads" and (PACKAGE / "workloads" / parts[2]).is_dir() \
-                        and parts[2] != folder.name:
+                        and parts[2] != folder.name and parts[2] != SHARED:
                     wrong.append(f"{path.relative_to(ROOT)} imports {module}")
     assert not wrong, "\n".join(wrong)
+
+
+def test_shared_is_not_a_workload():
+    shared = PACKAGE / "workloads" / SHARED
+    assert (shared / "__init__.py").exists()
+    assert SHARED not in workloads.names()
+    assert not hasattr(__import__("gpgpu.workloads.shared", fromlist=["x"]), "WORKLOAD")
 
 
 def string_constants(path: Path) -> set[str]:

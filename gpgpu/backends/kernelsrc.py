@@ -10,6 +10,7 @@ and a wheel.
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -39,8 +40,40 @@ def path(relative: str) -> Path:
     return _root / relative
 
 
+# `#include "shared/uniform_grid.cl"` on a line of its own: a path relative to the kernels root
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]+"([^"]+)"[ \t]*(//.*)?$')
+
+
 def read(relative: str) -> str:
-    return path(relative).read_text()
+    """The source of kernels/<relative> with its `#include "x"` lines replaced by the text of
+    kernels/x (recursively, each file once: a second include of a file is dropped), so one text is
+    what the compilers get and what the build caches hash. OpenCL C and GLSL both take it: PoCL's
+    include path is not the kernels root, and core GLSL has no #include. A GLSL file's `#version`
+    stays first because an include line follows it in the including file."""
+    return _expand(relative, set(), None)
+
+
+def _expand(relative: str, seen: set[Path], including: str | None) -> str:
+    file = path(relative).resolve()
+    if including is not None and not file.is_file():
+        raise FileNotFoundError(f'kernels/{including}: #include "{relative}": no such file {file}')
+    seen.add(file)
+    out = []
+    for line in file.read_text().splitlines(keepends=True):
+        match = _INCLUDE.match(line)
+        if match is None:
+            out.append(line)
+            continue
+        target = match.group(1)
+        if path(target).resolve() in seen:
+            out.append(f"// {target}: included already\n")
+            continue
+        text = _expand(target, seen, relative)
+        out.append(f"// ---- {target} (included by {relative}) ----\n{text}")
+        if not text.endswith("\n"):
+            out.append("\n")
+        out.append(f"// ---- end of {target} ----\n")
+    return "".join(out)
 
 
 def warp_module(relative: str) -> ModuleType:

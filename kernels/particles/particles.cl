@@ -8,10 +8,8 @@
 //   collide_brute       gather over all particles, tiles staged in local memory     (brute-force)
 //   bin_atomic          slot = atomic_inc(count[cell]); cell list or overflow count   (atomic-cells)
 //   collide_cells       gather over the 27 cells' lists                              (atomic-cells)
-//   grid_count          cell id and atomic slot per particle, cell counts            (sorted-grid build)
-//   scan_blocks, add_offsets   exclusive scan of the counts (from kernels/scan)      (sorted-grid build)
-//   grid_scatter        particle index to its cell's range, in slot order            (sorted-grid build)
-//   grid_rank           stable order: rank within the cell = smaller indices there   (sorted-grid build)
+//   grid_count, scan_blocks, add_offsets, grid_scatter, grid_rank: the sorted grid's build, a
+//                       stable counting sort shared with sph (kernels/shared/uniform_grid.cl)
 //   reorder             positions / velocities copied into sorted order              (sorted-grid, reorder)
 //   collide_sorted, collide_reordered   gather over 9 rows of 3 cells in sorted order (sorted-grid)
 // Every gather visits its neighbours in a fixed order and writes its own particle: the result is
@@ -186,100 +184,12 @@ __kernel void collide_cells(__constant Params* prm, __global const STATE_T* pos,
     finish(i, xi, vi, f, k, P, pos_out, vel_out, counts);
 }
 
-// ---- sorted grid: the build (a stable counting sort) -------------------------------------------
-// To be replaced by the shared grid build of the `sort` workload once it lands; until then
-// particles builds its own: counts and slots by atomics, an exclusive scan of the counts, the
-// indices scattered in slot order, then ranked by index within each cell (stable whatever order
-// the atomics took).
-__kernel void grid_count(__constant Params* prm, __global const STATE_T* pos, volatile __global uint* count,
-                         __global uint* cell_of_p, __global uint* slot_of_p) {
-    PARAMS P = prm;
-    uint i = get_global_id(0);
-    if (i >= P->n) return;
-    uint id = cell_id(cell_of(LOAD(pos, i, P->n), P), P->grid);
-    cell_of_p[i] = id;
-    slot_of_p[i] = atomic_inc(&count[id]);
-}
-
-__kernel void grid_scatter(__constant Params* prm, __global const uint* cell_of_p, __global const uint* slot_of_p,
-                           __global const uint* cell_start, __global uint* unsorted) {
-    uint i = get_global_id(0);
-    if (i >= prm->n) return;
-    unsorted[cell_start[cell_of_p[i]] + slot_of_p[i]] = i;
-}
-
-__kernel void grid_rank(__constant Params* prm, __global const uint* cell_of_p, __global const uint* cell_start,
-                        __global const uint* unsorted, __global uint* order) {
-    uint i = get_global_id(0);
-    if (i >= prm->n) return;
-    uint id = cell_of_p[i], b = cell_start[id], e = cell_start[id + 1], rank = 0;
-    for (uint t = b; t < e; ++t) rank += unsorted[t] < i;
-    order[b + rank] = i;
-}
-
-// The counting sort's exclusive scan: kernels/scan/scan.cl's Blelloch tree for uint data.
-#define SCAN_BLOCK (SCAN_LOCAL * SCAN_ITEMS)
-#define PAD(i) ((i) + ((i) >> 5))  // one local word in 32 skipped: no bank-aligned stride
-
-INLINE uint group_exclusive(uint value, __local uint* s, __local uint* total, uint lid) {
-    s[lid] = value;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (uint d = 1; d < SCAN_LOCAL; d <<= 1) {  // up-sweep
-        uint i = (lid + 1) * 2 * d - 1;
-        if (i < SCAN_LOCAL) s[i] += s[i - d];
-        barrier(CLK_LOCAL_MEM_FENCE);
-    }
-    if (lid == 0) {
-        *total = s[SCAN_LOCAL - 1];
-        s[SCAN_LOCAL - 1] = 0;
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (uint d = SCAN_LOCAL >> 1; d >= 1; d >>= 1) {  // down-sweep
-        uint i = (lid + 1) * 2 * d - 1;
-        if (i < SCAN_LOCAL) {
-            uint left = s[i - d];
-            s[i - d] = s[i];
-            s[i] += left;
-        }
-        barrier(CLK_LOCAL_MEM_FENCE);
-    }
-    uint mine = s[lid];
-    barrier(CLK_LOCAL_MEM_FENCE);
-    return mine;
-}
-
-__kernel __attribute__((reqd_work_group_size(SCAN_LOCAL, 1, 1)))
-void scan_blocks(__global const uint* x, __global uint* out, __global uint* sums, const uint n) {
-    __local uint tile[PAD(SCAN_BLOCK)];
-    __local uint s[SCAN_LOCAL];
-    __local uint total;
-    uint lid = get_local_id(0), block = get_group_id(0), base = block * SCAN_BLOCK;
-    for (uint k = 0; k < SCAN_ITEMS; ++k) {
-        uint i = k * SCAN_LOCAL + lid;
-        tile[PAD(i)] = base + i < n ? x[base + i] : 0u;
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    uint run = 0;
-    for (uint k = 0; k < SCAN_ITEMS; ++k) {
-        uint i = lid * SCAN_ITEMS + k;
-        uint v = tile[PAD(i)];
-        tile[PAD(i)] = run;
-        run += v;
-    }
-    uint prefix = group_exclusive(run, s, &total, lid);
-    for (uint k = 0; k < SCAN_ITEMS; ++k) tile[PAD(lid * SCAN_ITEMS + k)] += prefix;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (uint k = 0; k < SCAN_ITEMS; ++k) {
-        uint i = k * SCAN_LOCAL + lid;
-        if (base + i < n) out[base + i] = tile[PAD(i)];
-    }
-    if (lid == 0) sums[block] = total;
-}
-
-__kernel void add_offsets(__global uint* out, __global const uint* offsets, const uint n) {
-    uint i = get_global_id(0);
-    if (i < n) out[i] += offsets[i / SCAN_BLOCK];
-}
+// ---- sorted grid: the build (the shared stable counting sort) ---------------------------------
+#define GRID_PARAMS Params
+#define GRID_POS_T STATE_T
+#define GRID_N(P) ((P)->n)
+#define GRID_CELL(P, pos, i) cell_id(cell_of(LOAD(pos, i, (P)->n), P), (P)->grid)
+#include "shared/uniform_grid.cl"
 
 // ---- sorted grid: the gather ----------------------------------------------------------------
 __kernel void reorder(__constant Params* prm, __global const STATE_T* pos, __global const STATE_T* vel,

@@ -10,9 +10,8 @@ brute-force reads its neighbours straight from global memory (L1-cached on CUDA)
 from staged tiles.
 
 Every gather visits its neighbours in a fixed order and writes its own particle (bit-deterministic
-where that order is: not atomic-cells' slots). The sorted grid's build (grid_count, the scan on
-the host side, grid_scatter, grid_rank) is to be replaced by the shared grid build of the `sort`
-workload once it lands.
+where that order is: not atomic-cells' slots). The sorted grid's build is the shared one
+(kernels/shared/uniform_grid_warp.py) from the cell ids grid_cells writes.
 """
 
 # no `from __future__ import annotations`: Warp reads the kernels' types from live annotations
@@ -222,43 +221,15 @@ def collide_cells(pos: Any, vel: Any, pos_out: Any, vel_out: Any, counts: wp.arr
     finish(i, xi, vi, f, k, pos_out, vel_out, counts, prm)
 
 
-# ---- sorted grid: the build (a stable counting sort; the scan is warp.utils.array_scan) ---------
+# ---- sorted grid: the build (the shared stable counting sort, kernels/shared/uniform_grid_warp.py)
 @wp.kernel(enable_backward=False)
-def grid_count(pos: Any, count: wp.array(dtype=wp.uint32), cell_of: wp.array(dtype=wp.uint32),
-               slot_of: wp.array(dtype=wp.uint32), prm: Params):
+def grid_cells(pos: Any, cell_of: wp.array(dtype=wp.uint32), prm: Params):
+    """Each particle's linear cell id: the input of the shared build."""
     i = wp.tid()
     if i >= prm.n:
         return
     x = load(pos, i, prm.n)
-    c = cell_id(cell_coord(x[0], prm), cell_coord(x[1], prm), cell_coord(x[2], prm), prm.grid)
-    cell_of[i] = wp.uint32(c)
-    slot_of[i] = wp.atomic_add(count, c, wp.uint32(1))
-
-
-@wp.kernel(enable_backward=False)
-def grid_scatter(cell_of: wp.array(dtype=wp.uint32), slot_of: wp.array(dtype=wp.uint32),
-                 cell_start: wp.array(dtype=wp.uint32), unsorted: wp.array(dtype=wp.uint32), prm: Params):
-    i = wp.tid()
-    if i >= prm.n:
-        return
-    unsorted[int(cell_start[int(cell_of[i])] + slot_of[i])] = wp.uint32(i)
-
-
-@wp.kernel(enable_backward=False)
-def grid_rank(cell_of: wp.array(dtype=wp.uint32), cell_start: wp.array(dtype=wp.uint32),
-              unsorted: wp.array(dtype=wp.uint32), order: wp.array(dtype=wp.uint32), prm: Params):
-    """Stable: a particle's rank within its cell is the number of smaller indices there."""
-    i = wp.tid()
-    if i >= prm.n:
-        return
-    c = int(cell_of[i])
-    b = int(cell_start[c])
-    e = int(cell_start[c + 1])
-    rank = int(0)
-    for t in range(b, e):
-        if int(unsorted[t]) < i:
-            rank = rank + 1
-    order[b + rank] = wp.uint32(i)
+    cell_of[i] = wp.uint32(cell_id(cell_coord(x[0], prm), cell_coord(x[1], prm), cell_coord(x[2], prm), prm.grid))
 
 
 # ---- sorted grid: the gather -------------------------------------------------------------------
@@ -315,7 +286,7 @@ def _overload_layouts() -> None:
         for kernel in (collide_brute, collide_cells, collide_sorted):
             wp.overload(kernel, {"pos": state, "vel": state, "pos_out": state, "vel_out": state})
         wp.overload(bin_atomic, {"pos": state})
-        wp.overload(grid_count, {"pos": state})
+        wp.overload(grid_cells, {"pos": state})
         wp.overload(reorder, {"pos": state, "vel": state, "sorted_pos": state, "sorted_vel": state})
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpgpu.errors import Skip
+from gpgpu.workloads import shared as uniform_grid
 from gpgpu.workloads.particles import model as particle_model
 from gpgpu.workloads.particles.model import Model
 from gpgpu.workloads.spec import Cell, Traffic
@@ -30,9 +31,8 @@ PARAM_FIELDS = (
 )
 PARAM_DTYPE = np.dtype(list(PARAM_FIELDS))
 
-SCAN_LOCAL = 256  # work-group of the counting sort's scan (a power of two)
-SCAN_ITEMS = 16  # values per work-item of a scan block (fewer tree levels per value: PoCL runs each level as a loop)
-SCAN_BLOCK = SCAN_LOCAL * SCAN_ITEMS
+# the counting sort's scan shape: the shared grid build's (gpgpu/workloads/shared)
+SCAN_LOCAL, SCAN_ITEMS, SCAN_BLOCK = uniform_grid.SCAN_LOCAL, uniform_grid.SCAN_ITEMS, uniform_grid.SCAN_BLOCK
 NEIGHBOUR_CELLS = 27
 ROWS = 9  # the 27 cells as (dz, dy) rows of three contiguous cells in sorted order
 
@@ -87,10 +87,7 @@ class Plan:
     def scan_levels(self) -> tuple[int, ...]:
         """Values scanned at each level of the counting sort's exclusive scan: the G^3 counts plus
         one (its last offset is n), then each level's block sums, down to one block."""
-        levels = [self.model.cells + 1]
-        while levels[-1] > SCAN_BLOCK:
-            levels.append(math.ceil(levels[-1] / SCAN_BLOCK))
-        return tuple(levels)
+        return uniform_grid.scan_levels(self.model.cells)
 
     def launch_shape(self) -> dict:
         shape = {"local_size": self.local_size, "groups": self.groups, "layout": "soa" if self.soa else "aos",

@@ -4,16 +4,15 @@ block (binding 0); a memory barrier separates passes that read what the one befo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.shared import uniform_grid_glsl as uniform_grid
 from gpgpu.workloads.particles.geometry import (
     NEIGHBOUR_CELLS,
-    SCAN_BLOCK,
     SCAN_ITEMS,
     SCAN_LOCAL,
     Plan,
@@ -32,71 +31,6 @@ from gpgpu.workloads.spec import Cell, Launch
 KERNEL_FILE = "particles/particles.comp"
 VARIANTS = ("brute-force", "atomic-cells", "sorted-grid")
 INVOCATIONS = "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS"
-
-
-# ---- the sorted grid's build ----------------------------------------------------------------
-@dataclass
-class GridBuffers:
-    """What the sorted grid's build writes (order: n uint32, stable by cell id; cell_start: G^3 + 1
-    uint32 offsets, cell_start[G^3] = n) and its scratch."""
-
-    order: Any
-    cell_start: Any
-    count: Any
-    cell_of: Any
-    slot_of: Any
-    unsorted: Any
-    scan_in: list = field(default_factory=list)
-    scan_out: list = field(default_factory=list)
-    sink: Any = None
-    shaders: dict = field(default_factory=dict)
-
-
-def grid_buffers(device, pl: Plan, shader) -> GridBuffers:
-    """The buffers and shaders of the build; `shader(entry, shared_bytes)` builds one entry."""
-    n, cells = max(pl.n, 1), pl.model.cells
-    device.check_storage(4 * (cells + 1), "the grid's cell offsets")
-    grid = GridBuffers(device.empty((n,), np.uint32), device.empty((cells + 1,), np.uint32),
-                       device.empty((cells + 1,), np.uint32), device.empty((n,), np.uint32),
-                       device.empty((n,), np.uint32), device.empty((n,), np.uint32))
-    for size in pl.scan_levels[1:]:
-        grid.scan_in.append(device.empty((size,), np.uint32))
-        grid.scan_out.append(device.empty((size,), np.uint32))
-    grid.sink = device.empty((1,), np.uint32)
-    scan_shared = 4 * (SCAN_BLOCK + SCAN_BLOCK // 32 + SCAN_LOCAL + 1)
-    grid.shaders = {"count": shader("KERNEL_GRID_COUNT"), "scatter": shader("KERNEL_SCATTER"),
-                    "rank": shader("KERNEL_RANK"), "scan": shader("KERNEL_SCAN_BLOCKS", scan_shared),
-                    "add": shader("KERNEL_ADD_OFFSETS")}
-    return grid
-
-
-def build_sorted_grid(device, pl: Plan, bind_params, pos, grid: GridBuffers) -> None:
-    """Dispatch the uniform grid's build from positions `pos` (the plan's layout) into grid.order
-    and grid.cell_start; `bind_params()` binds the parameter block (uniform binding 0).
-
-    To be replaced by the shared grid build of the `sort` workload once it lands. Until then a
-    stable counting sort of our own (see particles.cl): atomic counts and slots, an exclusive scan
-    (scan's Blelloch kernels, ported), a scatter in slot order, then a rank by index within each
-    cell, so the order is stable whatever order the atomics took."""
-    s, groups = grid.shaders, pl.groups
-    device.fill_uint(grid.count, 0, pl.model.cells + 1)
-    bind_params()
-    s["count"].dispatch(groups, {0: pos, 5: grid.count, 6: grid.cell_of, 7: grid.slot_of})
-    device.barrier()
-    ins, outs = [grid.count, *grid.scan_in], [grid.cell_start, *grid.scan_out]
-    for level, size in enumerate(pl.scan_levels):
-        sums = ins[level + 1] if level + 1 < len(ins) else grid.sink
-        s["scan"].dispatch(-(-size // SCAN_BLOCK), {0: ins[level], 1: outs[level], 2: sums}, n=size)
-        device.barrier()
-    for level in range(len(pl.scan_levels) - 2, -1, -1):
-        size = pl.scan_levels[level]
-        s["add"].dispatch(-(-size // SCAN_LOCAL), {1: outs[level], 2: outs[level + 1]}, n=size)
-        device.barrier()
-    bind_params()
-    s["scatter"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.slot_of})
-    device.barrier()
-    s["rank"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.order})
-    device.barrier()
 
 
 # ---- one step ---------------------------------------------------------------------------------
@@ -133,7 +67,7 @@ class Stepper:
             self.overflow = device.empty((1,), np.uint32)
         else:
             require_local_size(SCAN_LOCAL, info.max_work_group_size, INVOCATIONS + " (the counting sort's scan)")
-            self.grid = grid_buffers(device, pl, shader)
+            self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells, shader)
             self.collide = shader("KERNEL_SORTED", REORDERED=int(pl.reorder))
             if pl.reorder:
                 self.reorder = shader("KERNEL_REORDER")
@@ -188,7 +122,7 @@ class Stepper:
             dev.barrier()
             self.collide.dispatch(pl.groups, {0: pos, 1: vel, **out, 5: self.count, 6: self.items})
         else:
-            build_sorted_grid(dev, pl, self.bind_params, pos, self.grid)
+            uniform_grid.build_sorted_grid(dev, pl.groups, self.bind_params, pos, self.grid)
             grid = {5: self.grid.cell_start, 6: self.grid.order}
             self.bind_params()
             if pl.reorder:
@@ -212,9 +146,7 @@ class Stepper:
         return out
 
     def grid_arrays(self) -> dict[str, np.ndarray]:
-        n, cells = self.pl.n, self.pl.model.cells
-        return {"order": self.device.download(self.grid.order, (max(n, 1),), np.uint32)[:n],
-                "cell_start": self.device.download(self.grid.cell_start, (cells + 1,), np.uint32)}
+        return uniform_grid.download(self.device, self.grid, self.pl.n)
 
 
 def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:

@@ -6,7 +6,6 @@ inputs into its outputs, the simulation ping-pongs two pairs."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -14,8 +13,8 @@ import numpy as np
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.shared import uniform_grid_opencl as uniform_grid
 from gpgpu.workloads.particles.geometry import (
-    SCAN_BLOCK,
     SCAN_ITEMS,
     SCAN_LOCAL,
     Plan,
@@ -37,67 +36,6 @@ MAX_WG = "the device's max work-group size"
 
 def _rounded(n: int, local: int) -> int:
     return max(1, -(-n // local)) * local
-
-
-# ---- the sorted grid's build ----------------------------------------------------------------
-@dataclass
-class GridBuffers:
-    """What the sorted grid's build writes (order: n uint32, stable by cell id; cell_start: G^3 + 1
-    uint32 offsets, cell_start[G^3] = n) and its scratch."""
-
-    order: Any
-    cell_start: Any
-    count: Any  # G^3 + 1 counters (the last stays 0: its scanned value is n)
-    cell_of: Any
-    slot_of: Any
-    unsorted: Any
-    scan_in: list = field(default_factory=list)  # block sums of each upper scan level
-    scan_out: list = field(default_factory=list)
-    sink: Any = None
-
-
-def grid_buffers(device, pl: Plan) -> GridBuffers:
-    n, cells = max(pl.n, 1), pl.model.cells
-    require_fits(4 * (cells + 1), device.info.max_alloc_bytes, "the grid's cell offsets")
-    grid = GridBuffers(device.empty((n,), np.uint32), device.empty((cells + 1,), np.uint32),
-                       device.empty((cells + 1,), np.uint32), device.empty((n,), np.uint32),
-                       device.empty((n,), np.uint32), device.empty((n,), np.uint32))
-    for size in pl.scan_levels[1:]:
-        grid.scan_in.append(device.empty((size,), np.uint32))
-        grid.scan_out.append(device.empty((size,), np.uint32))
-    grid.sink = device.empty((1,), np.uint32)
-    return grid
-
-
-def build_sorted_grid(device, built, pl: Plan, params, pos, grid: GridBuffers) -> list:
-    """Enqueue the uniform grid's build from positions `pos` (the plan's layout): grid.order and
-    grid.cell_start. Returns the events, in order.
-
-    To be replaced by the shared grid build of the `sort` workload once it lands. Until then a
-    stable counting sort of our own: counts and slots by atomics, an exclusive scan of the counts
-    (scan's three-phase Blelloch kernels, ported), the indices scattered in slot order, then ranked
-    by index within each cell, so the order is stable whatever order the atomics took."""
-    q, cells = device.queue, pl.model.cells
-    ls, groups = pl.local_size, _rounded(pl.n, pl.local_size)
-    events = [device.cl.enqueue_fill_buffer(q, grid.count, np.uint32(0), 0, 4 * (cells + 1))]
-    events.append(built.kernel("grid_count")(q, (groups,), (ls,), params, pos, grid.count, grid.cell_of,
-                                             grid.slot_of))
-    ins, outs = [grid.count, *grid.scan_in], [grid.cell_start, *grid.scan_out]
-    scan_blocks, add_offsets = built.kernel("scan_blocks"), built.kernel("add_offsets")
-    for level, size in enumerate(pl.scan_levels):
-        sums = ins[level + 1] if level + 1 < len(ins) else grid.sink
-        blocks = -(-size // SCAN_BLOCK)
-        events.append(scan_blocks(q, (blocks * SCAN_LOCAL,), (SCAN_LOCAL,), ins[level], outs[level], sums,
-                                  np.uint32(size)))
-    for level in range(len(pl.scan_levels) - 2, -1, -1):
-        size = pl.scan_levels[level]
-        events.append(add_offsets(q, (_rounded(size, SCAN_LOCAL),), (SCAN_LOCAL,), outs[level], outs[level + 1],
-                                  np.uint32(size)))
-    events.append(built.kernel("grid_scatter")(q, (groups,), (ls,), params, grid.cell_of, grid.slot_of,
-                                               grid.cell_start, grid.unsorted))
-    events.append(built.kernel("grid_rank")(q, (groups,), (ls,), params, grid.cell_of, grid.cell_start,
-                                            grid.unsorted, grid.order))
-    return events
 
 
 # ---- one step ---------------------------------------------------------------------------------
@@ -129,7 +67,7 @@ class Stepper:
             self.items = device.empty((pl.model.cells * pl.capacity,), np.uint32)
             self.overflow = device.empty((1,), np.uint32)
         if pl.variant == "sorted-grid":
-            self.grid = grid_buffers(device, pl)
+            self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells)
             self.sorted = self.state() if pl.reorder else None
 
     def state(self) -> tuple[Any, Any]:
@@ -163,7 +101,8 @@ class Stepper:
             events.append(k("collide_cells")(q, (groups,), (ls,), self.params, pos, vel, pos_out, vel_out,
                                              self.counts, self.count, self.items))
             return events
-        events = build_sorted_grid(self.device, self.built, pl, self.params, pos, self.grid)
+        events = uniform_grid.build_sorted_grid(self.device, self.built, pl.n, pl.local_size, self.params, pos,
+                                                self.grid)
         order, start = self.grid.order, self.grid.cell_start
         if pl.reorder:
             spos, svel = self.sorted
@@ -188,9 +127,7 @@ class Stepper:
 
     def grid_arrays(self) -> dict[str, np.ndarray]:
         """The sorted grid's last build, downloaded (tests)."""
-        n, cells = self.pl.n, self.pl.model.cells
-        return {"order": self.device.download(self.grid.order, (max(n, 1),), np.uint32)[:n],
-                "cell_start": self.device.download(self.grid.cell_start, (cells + 1,), np.uint32)}
+        return uniform_grid.download(self.device, self.grid, self.pl.n)
 
 
 def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:

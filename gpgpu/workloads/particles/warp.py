@@ -1,18 +1,17 @@
 """particles in NVIDIA Warp (kernels/particles/particles_warp.py), on the plan every language shares.
 
 Warp runs a CPU kernel on one thread (effective block_dim 1): local_size means nothing there (the
-harness runs the first value swept). The counting sort's scan is warp.utils.array_scan (CUB on
-CUDA, a serial loop on the CPU) over the counters viewed as int32 (array_scan takes int32 and
-float32 only; the counts are below 2^31)."""
+harness runs the first value swept). The sorted grid's build is the shared one
+(gpgpu/workloads/shared/uniform_grid_warp.py) from the cell ids this workload's grid_cells writes."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
+from gpgpu.workloads.shared import uniform_grid_warp as uniform_grid
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.particles.geometry import (
     Plan,
@@ -52,44 +51,6 @@ def params_struct(kernels, pl: Plan):
     return prm
 
 
-# ---- the sorted grid's build ----------------------------------------------------------------
-@dataclass
-class GridBuffers:
-    """What the sorted grid's build writes (order: n uint32, stable by cell id; cell_start: G^3 + 1
-    uint32 offsets, cell_start[G^3] = n) and its scratch."""
-
-    order: Any
-    cell_start: Any
-    count: Any
-    cell_of: Any
-    slot_of: Any
-    unsorted: Any
-
-
-def grid_buffers(device, pl: Plan) -> GridBuffers:
-    n, cells = max(pl.n, 1), pl.model.cells
-    return GridBuffers(*(device.empty((size,), np.uint32) for size in (n, cells + 1, cells + 1, n, n, n)))
-
-
-def build_sorted_grid(device, pl: Plan, prm, pos, grid: GridBuffers) -> list[Callable[[], None]]:
-    """The uniform grid's build from positions `pos` (the plan's layout) into grid.order and
-    grid.cell_start, as commands to call in order.
-
-    To be replaced by the shared grid build of the `sort` workload once it lands. Until then a
-    stable counting sort of our own: atomic counts and slots, an exclusive scan of the counts
-    (warp.utils.array_scan), a scatter in slot order, then a rank by index within each cell."""
-    import warp as wp
-
-    k = _kernels()
-    dim, bd = pl.n, pl.local_size
-    count_i32, start_i32 = grid.count.view(wp.int32), grid.cell_start.view(wp.int32)
-    count = device.launch(k.grid_count, dim, [pos, grid.count, grid.cell_of, grid.slot_of, prm], bd)
-    scatter = device.launch(k.grid_scatter, dim, [grid.cell_of, grid.slot_of, grid.cell_start, grid.unsorted, prm], bd)
-    rank = device.launch(k.grid_rank, dim, [grid.cell_of, grid.cell_start, grid.unsorted, grid.order, prm], bd)
-    return [grid.count.zero_, count.launch, lambda: wp.utils.array_scan(count_i32, start_i32, inclusive=False),
-            scatter.launch, rank.launch]
-
-
 # ---- one step ---------------------------------------------------------------------------------
 class Stepper:
     def __init__(self, device, pl: Plan):
@@ -111,7 +72,7 @@ class Stepper:
             self.items = device.empty((pl.model.cells * pl.capacity,), np.uint32)
             self.overflow = device.empty((1,), np.uint32)
         if pl.variant == "sorted-grid":
-            self.grid = grid_buffers(device, pl)
+            self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells)
             self.sorted = self.state() if pl.reorder else None
         self._commands: dict[tuple[int, ...], list] = {}
         self.block_dim = device.effective_block_dim(pl.local_size)
@@ -147,7 +108,8 @@ class Stepper:
             binning = dev.launch(k.bin_atomic, dim, [pos, self.count, self.items, self.overflow, prm], bd)
             collide = dev.launch(k.collide_cells, dim, [pos, vel, *out, self.count, self.items, prm], bd)
             return [self.count.zero_, self.overflow.zero_, binning.launch, collide.launch]
-        commands = build_sorted_grid(dev, pl, prm, pos, self.grid)
+        cells = dev.launch(k.grid_cells, dim, [pos, self.grid.cell_of, prm], bd)
+        commands = uniform_grid.build_sorted_grid(dev, dim, bd, cells.launch, self.grid)
         order, start = self.grid.order, self.grid.cell_start
         if pl.reorder:
             spos, svel = self.sorted
@@ -171,7 +133,7 @@ class Stepper:
         return out
 
     def grid_arrays(self) -> dict[str, np.ndarray]:
-        return {"order": self.grid.order.numpy()[: self.pl.n].copy(), "cell_start": self.grid.cell_start.numpy().copy()}
+        return uniform_grid.download(self.grid, self.pl.n)
 
 
 def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:
