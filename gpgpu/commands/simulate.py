@@ -134,7 +134,7 @@ def default_variant(spec) -> str:
 def parse_params(spec, variant: str, sets: list[str]) -> dict[str, Any]:
     """The variant's axes at their first default, each `--set axis=value` parsed by its axis (one
     value: a simulation is one state, not a sweep). Any axis the spec declares may be set."""
-    params: dict[str, Any] = {a: spec.axes[a].default[0] for a in spec.variant_axes(variant)}
+    params = spec.params_for(variant, {})
     for text in sets:
         name, values = parse_set_option(text)
         if name not in spec.axes:

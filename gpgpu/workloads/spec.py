@@ -228,6 +228,12 @@ class Workload:
     def variant_axes(self, variant: str) -> tuple[str, ...]:
         return self.problem_axes + self.variant(variant).axes
 
+    def params_for(self, variant: str, given: dict[str, Any]) -> dict[str, Any]:
+        """Every axis of the variant, parsed from `given` where it is there, else its first default
+        (one state of a cell, as a simulation steps it)."""
+        return {name: self.axes[name].parse(given[name]) if name in given else self.axes[name].default[0]
+                for name in self.variant_axes(variant)}
+
     def implementations(self, backend: str) -> ModuleType | None:
         """The backend's implementation module (<this spec's package>.<backend>), or None when
         this workload has none for it."""

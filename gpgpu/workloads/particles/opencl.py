@@ -14,6 +14,7 @@ from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_opencl as uniform_grid
+from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.particles.geometry import (
     SCAN_ITEMS,
     SCAN_LOCAL,
@@ -138,19 +139,12 @@ def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     st = Stepper(device, pl)
-    src = st.upload(inputs["x"], inputs["v"])
-    dst = st.state()
-    st.poison(dst)
-    device.synchronize()
     reported = {k: v for k, v in st.report.items() if k not in ("registers", "local_mem_bytes")}
     shared = 32 * pl.local_size if pl.variant == "brute-force" else 0
-    return Launch(
-        run=lambda: st.enqueue(src, dst),
-        outputs=lambda: st.read(dst),
-        own_traffic=own_traffic(pl),
-        occupancy=occupancy.describe(device.info, pl.local_size, st.report.get("registers"), shared, **reported),
-        launch_shape=pl.launch_shape(),
-    )
+    return step_launch(device, st, inputs, own_traffic(pl),
+                       occupancy.describe(device.info, pl.local_size, st.report.get("registers"), shared,
+                                          **reported),
+                       pl.launch_shape())
 
 
 IMPLEMENTATIONS = {name: setup for name in COLLIDE}

@@ -10,8 +10,6 @@ with NumPy (the device only names where it was asked to run)."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
 
 import numpy as np
 
@@ -25,19 +23,10 @@ KERNEL_BACKENDS = ("opencl", "glsl", "warp")
 LOOP_MARGIN = 4  # GLSL: the grid walks may grow this much over the initial state's before llvmpipe's limit
 
 
-def full_params(variant: str, params: dict) -> dict[str, Any]:
-    """The variant's axes, each from `params` or its default."""
-    out = {}
-    for name in WORKLOAD.variant_axes(variant):
-        axis = WORKLOAD.axes[name]
-        out[name] = axis.parse(params[name]) if name in params else axis.default[0]
-    return out
-
-
 class Simulation:
     def __init__(self, device, variant: str, params: dict, seed: int):
         WORKLOAD.variant(variant)
-        self.params = full_params(variant, params)
+        self.params = WORKLOAD.params_for(variant, params)
         self.variant = variant
         n = int(self.params["n"])
         self.model = particle_model.Model(n)
@@ -53,9 +42,8 @@ class Simulation:
         backend = device.info.backend
         if backend not in KERNEL_BACKENDS:
             raise Skip(f"particles simulates on a kernel backend ({', '.join(KERNEL_BACKENDS)}), not {backend}")
-        impl = importlib.import_module(f"gpgpu.workloads.particles.{backend}")
-        if variant not in getattr(impl, "IMPLEMENTATIONS", {}):
-            raise Skip(f"particles/{variant} is not written for {backend}")
+        WORKLOAD.setup_for(variant, backend)  # a variant not written there: Skip with the reason
+        impl = WORKLOAD.implementations(backend)
         cell = Cell(WORKLOAD.name, variant, device.info.slug, tuple(self.params.items()))
         pl = plan(cell, self.model)
         self.stepper = impl.make_stepper(device, pl, x, LOOP_MARGIN)

@@ -12,6 +12,7 @@ import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.workloads.shared import uniform_grid_warp as uniform_grid
+from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.particles.geometry import (
     Plan,
@@ -144,23 +145,9 @@ def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     st = Stepper(device, pl)
-    src = st.upload(inputs["x"], inputs["v"])
-    dst = st.state()
-    st.poison(dst)
-    commands = st.commands(src, dst)  # recorded (and the module loaded) here, untimed
-    device.synchronize()
-
-    def run() -> None:
-        for command in commands:
-            command()
-
-    return Launch(
-        run=run,
-        outputs=lambda: st.read(dst),
-        own_traffic=own_traffic(pl),
-        occupancy=occupancy.describe(device.info, pl.local_size, None, 0, block_dim=st.block_dim),
-        launch_shape={**pl.launch_shape(), "block_dim": st.block_dim},
-    )
+    return step_launch(device, st, inputs, own_traffic(pl),
+                       occupancy.describe(device.info, pl.local_size, None, 0, block_dim=st.block_dim),
+                       {**pl.launch_shape(), "block_dim": st.block_dim}, recorded=True)
 
 
 IMPLEMENTATIONS = {name: setup for name in VARIANTS}

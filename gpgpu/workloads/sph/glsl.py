@@ -12,6 +12,7 @@ from gpgpu.backends import occupancy
 from gpgpu.workloads import shared
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_glsl as uniform_grid
+from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.spec import Cell, Launch
 from gpgpu.workloads.sph.geometry import Plan, max_candidates, own_traffic, pack, param_block, plan, require_fits
 
@@ -151,18 +152,10 @@ def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     st = Stepper(device, pl, inputs["x"])
-    src = st.upload(inputs["x"], inputs["v"])
-    dst = st.state()
-    st.poison(dst)
-    device.synchronize()
     report = {k: v for k, v in st.report.items() if k != "shared_bytes"}
-    return Launch(
-        run=lambda: st.enqueue(src, dst),
-        outputs=lambda: st.read(dst),
-        own_traffic=own_traffic(pl),
-        occupancy=occupancy.describe(device.info, pl.local_size, None, st.shared, **report),
-        launch_shape={**pl.launch_shape(), "dispatch": list(device.grid(pl.groups))},
-    )
+    return step_launch(device, st, inputs, own_traffic(pl),
+                       occupancy.describe(device.info, pl.local_size, None, st.shared, **report),
+                       {**pl.launch_shape(), "dispatch": list(device.grid(pl.groups))})
 
 
 IMPLEMENTATIONS = {name: setup for name in VARIANTS}

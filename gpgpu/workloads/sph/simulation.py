@@ -11,8 +11,6 @@ simulation of ours."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
 
 import numpy as np
 
@@ -26,20 +24,12 @@ KERNEL_BACKENDS = ("opencl", "glsl", "warp")
 LOOP_MARGIN = 8  # GLSL: the grid walks may grow this much over the initial state's before llvmpipe's limit
 
 
-def full_params(variant: str, params: dict) -> dict[str, Any]:
-    out = {}
-    for name in WORKLOAD.variant_axes(variant):
-        axis = WORKLOAD.axes[name]
-        out[name] = axis.parse(params[name]) if name in params else axis.default[0]
-    return out
-
-
 class Simulation:
     def __init__(self, device, variant: str, params: dict, seed: int, model: sph_model.Model | None = None):
         WORKLOAD.variant(variant)
         if variant == "warp-example":
             raise Skip("sph/warp-example is Warp's own example (a benchmark baseline): simulate a variant of ours")
-        self.params = full_params(variant, params)
+        self.params = WORKLOAD.params_for(variant, params)
         self.variant = variant
         self.model = model or sph_model.model_for(self.params)
         x, v = sph_model.initial_state(self.model, np.random.default_rng(seed))
@@ -54,9 +44,8 @@ class Simulation:
         backend = device.info.backend
         if backend not in KERNEL_BACKENDS:
             raise Skip(f"sph simulates on a kernel backend ({', '.join(KERNEL_BACKENDS)}), not {backend}")
-        impl = importlib.import_module(f"gpgpu.workloads.sph.{backend}")
-        if variant not in getattr(impl, "IMPLEMENTATIONS", {}):
-            raise Skip(f"sph/{variant} is not written for {backend}")
+        WORKLOAD.setup_for(variant, backend)  # a variant not written there: Skip with the reason
+        impl = WORKLOAD.implementations(backend)
         cell = Cell(WORKLOAD.name, variant, device.info.slug, tuple(self.params.items()))
         self.stepper = impl.make_stepper(device, plan(cell, self.model), x, LOOP_MARGIN)
         self.device = device

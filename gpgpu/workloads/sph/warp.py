@@ -18,6 +18,7 @@ from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_warp as uniform_grid
+from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.spec import Cell, Launch
 from gpgpu.workloads.sph import model as sph_model
 from gpgpu.workloads.sph.geometry import Plan, own_traffic, pack, param_values, plan, require_fits
@@ -141,23 +142,9 @@ def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     st = Stepper(device, pl)
-    src = st.upload(inputs["x"], inputs["v"])
-    dst = st.state()
-    st.poison(dst)
-    commands = st.commands(src, dst)  # recorded (and the module loaded) here, untimed
-    device.synchronize()
-
-    def run() -> None:
-        for command in commands:
-            command()
-
-    return Launch(
-        run=run,
-        outputs=lambda: st.read(dst),
-        own_traffic=own_traffic(pl),
-        occupancy=occupancy.describe(device.info, pl.local_size, None, 0, block_dim=st.block_dim),
-        launch_shape={**pl.launch_shape(), "block_dim": st.block_dim},
-    )
+    return step_launch(device, st, inputs, own_traffic(pl),
+                       occupancy.describe(device.info, pl.local_size, None, 0, block_dim=st.block_dim),
+                       {**pl.launch_shape(), "block_dim": st.block_dim}, recorded=True)
 
 
 # ---- warp-example: Warp's own example_sph, unmodified ----------------------------------------------
