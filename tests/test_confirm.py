@@ -136,12 +136,19 @@ access = ["strided", "contiguous"]
 VEC4_LOOP_END = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));"""
+# The plant: a work-item's loads four times again, in a dependent chain (about 2.5x the kernel's
+# time on PoCL here). On this shared 2-core VM a fresh process's time for the same 2^24 cell spans
+# about 2x (4.4 to 9.7 ms measured), so a smaller plant (half the loads again: 1.35x) was confirmed
+# only when the rounds' processes happened to land alike; confirming needs the change to exceed the
+# machine's process-to-process spread.
 PLANTED = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
-    float planted = 0.0f;  // half the loads again, kept alive by a test that is never true
-    for (int k = 0; k < ITEMS_PER_THREAD / 2; ++k) {
-        const size_t i = ELEMENT(gid, k, stride);
-        if (i < n4) planted += LOAD4(i).x * 1.0001f;
+    float planted = 0.0f;  // the loads four times again, kept alive by a test that is never true
+    for (int rep = 0; rep < 4; ++rep) {
+        for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+            const size_t i = ELEMENT(gid, k, stride);
+            if (i < n4) planted = planted * 1.0001f + LOAD4(i).x;
+        }
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
     if (planted == 12345.678f) value += 1e-30f;"""
