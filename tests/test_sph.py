@@ -24,10 +24,13 @@ from gpgpu.workloads.sph.geometry import Plan
 KERNEL_BACKENDS = ("opencl", "glsl", "warp")
 SPEC = workloads.get("sph")
 LOCAL = 64
-# (variant, reorder, cell): every code path of the kernels
-PATHS = [("brute-force", True, "h"), ("grid-counting", True, "h"), ("grid-counting", False, "h"),
-         ("grid-counting", True, "h/2"), ("grid-counting", False, "h/2"), ("grid-radix", True, "h"),
-         ("grid-radix", False, "h/2"), ("atomic-buckets", True, "h"), ("atomic-buckets", True, "h/2")]
+# (variant, reorder, cell, cell_order): every code path of the kernels
+PATHS = [("brute-force", True, "h", "row-major"), ("grid-counting", True, "h", "row-major"),
+         ("grid-counting", False, "h", "row-major"), ("grid-counting", True, "h/2", "row-major"),
+         ("grid-counting", False, "h/2", "row-major"), ("grid-counting", True, "h", "morton"),
+         ("grid-counting", False, "h/2", "morton"), ("grid-radix", True, "h", "row-major"),
+         ("grid-radix", False, "h/2", "row-major"), ("grid-radix", True, "h/2", "morton"),
+         ("atomic-buckets", True, "h", "row-major"), ("atomic-buckets", True, "h/2", "row-major")]
 
 
 @functools.cache
@@ -69,12 +72,12 @@ def step_once(backend: str, variant: str, x: np.ndarray, v: np.ndarray, model: M
 
 
 @pytest.mark.parametrize("backend", KERNEL_BACKENDS)
-@pytest.mark.parametrize("variant, reorder, cell", PATHS)
+@pytest.mark.parametrize("variant, reorder, cell, order", PATHS)
 @pytest.mark.parametrize("scene", M.SCENES)
 @pytest.mark.parametrize("n", [1, 77, 2000])
-def test_one_step_matches_float64(backend, variant, reorder, cell, scene, n):
+def test_one_step_matches_float64(backend, variant, reorder, cell, order, scene, n):
     x, v = inputs_for(n, scene)
-    model = M.Model(n, M.SCENE[scene], cell)
+    model = M.Model(n, M.SCENE[scene], cell, cell_order=order)
     out = step_once(backend, variant, x, v, model, reorder)
     assert int(out["overflow"][0]) == 0
     result = M.compare(x, v, out, M.reference_step(x, v, model), model)
@@ -115,9 +118,9 @@ def test_grid_neighbour_counts_equal_brute_force(backend, scene):
     n = 2000
     x, v = inputs_for(n, scene, seed=5)
     impl = SPEC.implementations(backend)
-    paths = [p for p in PATHS if impl is not None and p[0] in impl.IMPLEMENTATIONS]  # grid-radix: OpenCL only
-    counts = {path: step_once(backend, path[0], x, v, M.Model(n, M.SCENE[scene], path[2]), path[1],
-                              counts=True)["counts"] for path in paths}
+    paths = [p for p in PATHS if impl is not None and p[0] in impl.IMPLEMENTATIONS]
+    counts = {path: step_once(backend, path[0], x, v, M.Model(n, M.SCENE[scene], path[2], cell_order=path[3]),
+                              path[1], counts=True)["counts"] for path in paths}
     brute = counts[PATHS[0]]
     assert brute.sum() > 2 * n, "the inputs should hold real neighbours"
     for path, got in counts.items():
@@ -128,11 +131,11 @@ def test_grid_neighbour_counts_equal_brute_force(backend, scene):
 
 
 @pytest.mark.parametrize("backend", KERNEL_BACKENDS)
-@pytest.mark.parametrize("variant, reorder, cell", [p for p in PATHS if p[0] != "atomic-buckets"])
-def test_gather_variants_are_bit_deterministic(backend, variant, reorder, cell):
+@pytest.mark.parametrize("variant, reorder, cell, order", [p for p in PATHS if p[0] != "atomic-buckets"])
+def test_gather_variants_are_bit_deterministic(backend, variant, reorder, cell, order):
     n = 2000
     x, v = inputs_for(n, seed=3)
-    model = M.Model(n, M.DAM_BREAK, cell)
+    model = M.Model(n, M.DAM_BREAK, cell, cell_order=order)
     device = device_of(backend)
     st = impl_of(backend, variant).make_stepper(device, Plan(variant, model, LOCAL, 64, reorder), x)
     src, runs = st.upload(x, v), []
@@ -148,13 +151,16 @@ def test_gather_variants_are_bit_deterministic(backend, variant, reorder, cell):
 
 
 @pytest.mark.parametrize("backend", KERNEL_BACKENDS)
-@pytest.mark.parametrize("variant, reorder", [("grid-counting", False), ("grid-radix", True), ("grid-radix", False)])
-def test_sorted_grids_change_no_bit(backend, variant, reorder):
-    """reorder=yes and no, and the radix build against the counting sort's, visit the same
-    neighbours in the same order (both sorts are stable by cell id): the same bits."""
+@pytest.mark.parametrize("variant, reorder, order", [
+    ("grid-counting", False, "row-major"), ("grid-radix", True, "row-major"), ("grid-radix", False, "row-major"),
+    ("grid-counting", True, "morton"), ("grid-counting", False, "morton"), ("grid-radix", True, "morton")])
+def test_sorted_grids_change_no_bit(backend, variant, reorder, order):
+    """reorder=yes and no, the radix build against the counting sort's, and Morton cell ids against
+    row-major ones visit the same neighbours in the same order (cells by (z, y, x), a cell's
+    particles by index: both sorts are stable): the same bits."""
     x, v = inputs_for(2000, seed=4)
     a = step_once(backend, "grid-counting", x, v, M.Model(2000), True)
-    b = step_once(backend, variant, x, v, M.Model(2000), reorder)
+    b = step_once(backend, variant, x, v, M.Model(2000, cell_order=order), reorder)
     for key in ("x", "v", "rho"):
         assert np.array_equal(a[key].view(np.uint32), b[key].view(np.uint32)), key
 
@@ -216,12 +222,16 @@ def test_overflow_is_reported(backend):
 @pytest.mark.parametrize("backend", KERNEL_BACKENDS)
 @pytest.mark.parametrize("variant", ["grid-counting", "grid-radix"])
 @pytest.mark.parametrize("cell", ["h", "h/2"])
+@pytest.mark.parametrize("order", M.CELL_ORDERS)
 @pytest.mark.parametrize("n", [1, 2000])
-def test_grid_builds(backend, variant, cell, n):
+def test_grid_builds(backend, variant, cell, order, n):
     """The shared counting sort's (and grid-radix's) order is the stable argsort by linear cell id
-    (float32 cells, as the kernels compute them) and cell_start the cells' offsets, cell_start[cells] = n."""
-    x, v = inputs_for(n)
-    model = M.Model(n, M.DAM_BREAK, cell)
+    (float32 cells, as the kernels compute them; row-major or Morton) and cell_start the cells'
+    offsets, cell_start[cells] = n. The particles fill the whole box (the dam break's column
+    alone leaves the high bits of every Morton id at 0)."""
+    model = M.Model(n, M.DAM_BREAK, cell, cell_order=order)
+    x = np.random.default_rng(8).uniform(0, model.hi, (n, 3)).astype(np.float32)
+    v = np.zeros_like(x)
     device = device_of(backend)
     st = impl_of(backend, variant).make_stepper(device, Plan(variant, model, LOCAL), x)
     dst = st.state()
@@ -231,9 +241,22 @@ def test_grid_builds(backend, variant, cell, n):
     q = np.clip((x * np.float32(model.inv_cell)).astype(np.float32), 0, None)
     c = np.minimum(q, np.array(model.dims, np.float32) - 1).astype(np.int64)
     gx, gy, _ = model.dims
-    ids = (c[:, 2] * gy + c[:, 1]) * gx + c[:, 0]
+    ids = (c[:, 2] * gy + c[:, 1]) * gx + c[:, 0] if order == "row-major" else morton_ids(c, model.dims)
     assert np.array_equal(got["order"], np.argsort(ids, kind="stable"))
     assert np.array_equal(got["cell_start"], np.concatenate([[0], np.cumsum(np.bincount(ids, minlength=model.cells))]))
+
+
+def morton_ids(c: np.ndarray, dims: tuple[int, int, int]) -> np.ndarray:
+    """Morton ids of cell coordinates (n, 3) on a grid of `dims` cells: bit b of x, y and z in turn,
+    b = 0, 1, ..., an axis left out once its cell count's bits (of G - 1) are used up."""
+    bits = [(g - 1).bit_length() for g in dims]
+    ids, position = np.zeros(len(c), np.int64), 0
+    for b in range(max(bits)):
+        for axis in range(3):
+            if b < bits[axis]:
+                ids |= ((c[:, axis] >> b) & 1) << position
+                position += 1
+    return ids
 
 
 def dam_statistics(x: np.ndarray, rho: np.ndarray, model: M.Model) -> tuple[float, float]:

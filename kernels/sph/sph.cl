@@ -9,7 +9,7 @@
 //   grid_count, scan_blocks, add_offsets, grid_scatter, grid_rank: the shared stable counting sort
 //                                          (kernels/shared/uniform_grid.cl)            (grid-counting)
 //   reorder                                the state copied into cell order            (grid-counting)
-//   density_sorted / _reordered, force_sorted / _reordered   rows of cells in cell order (grid-counting)
+//   density_sorted / _reordered, force_sorted / _reordered   runs of cells in cell order (grid-counting)
 //   bin_atomic, density_buckets, force_buckets   fixed-capacity buckets by atomic slots (atomic-buckets)
 //   radix_keys, radix_count, radix_scatter (+ the shared scan), radix_cell_start: an LSD radix sort
 //                                          of (cell id, index) pairs, then the grid-counting gathers (grid-radix)
@@ -22,7 +22,9 @@ typedef struct {
     int reach;
     uint walls, write_counts, capacity;
     float h, h2, c6, cs, cv, k, rho0, dt, inv_cell;
-    float grav_x, grav_y, grav_z, lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, e, pad0;
+    float grav_x, grav_y, grav_z, lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, e;
+    uint morton;  // cell ids in Morton order (else row-major)
+    uint mask_x, mask_y, mask_z, pad0;  // the bits of a Morton id that are x's, y's and z's
 } Params;
 
 // Helpers forced inline, and the hot paths spell out dot, min, max, clamp and floor: PoCL 3.0
@@ -46,8 +48,28 @@ INLINE int3 cell_of(float3 x, PARAMS P) {
                   cell_coord(x.z, P->lo_z, P->gz, P));
 }
 
+// A cell id is the sum of three axis codes: row-major x, y G_x, z G_x G_y; Morton the axis's bits
+// deposited at its mask's bits (model.morton_masks says which). Bit k of v to the k-th set bit of
+// mask (a software pdep):
+INLINE uint deposit_bits(uint v, uint mask) {
+    uint out = 0u;
+    for (uint m = mask; m != 0u; m &= m - 1u, v >>= 1) out |= (v & 1u) ? (m & (~m + 1u)) : 0u;
+    return out;
+}
+
+INLINE uint axis_code(int c, uint mask, uint stride, PARAMS P) {
+    return P->morton ? deposit_bits((uint)c, mask) : (uint)c * stride;
+}
+
+// the code of the next cell along an axis (Morton: a masked increment carries through the other
+// axes' bits)
+INLINE uint next_code(uint code, uint mask, uint stride, PARAMS P) {
+    return P->morton ? ((code | ~mask) + 1u) & mask : code + stride;
+}
+
 INLINE uint cell_id(int3 c, PARAMS P) {
-    return ((uint)c.z * (uint)P->gy + (uint)c.y) * (uint)P->gx + (uint)c.x;
+    return axis_code(c.x, P->mask_x, 1u, P) + axis_code(c.y, P->mask_y, (uint)P->gx, P)
+        + axis_code(c.z, P->mask_z, (uint)P->gx * (uint)P->gy, P);
 }
 
 // ---- the model --------------------------------------------------------------------------------
@@ -163,17 +185,26 @@ __kernel void reorder(__constant Params* prm, __global const float4* pos, __glob
 // ---- grid-counting: the gathers ----------------------------------------------------------------
 // Work-item k: with `reordered`, the k-th particle in cell order (state sorted, neighbours at their
 // sorted index t); otherwise particle k (neighbours through order[t]). The searched cells are
-// (2R + 1)^2 rows (dz, dy) of cells x-R..x+R, contiguous in cell order, visited in the same order
-// both ways.
+// visited in (z, y, x) order as runs contiguous in the sorted order: in row-major order a row of
+// cells x-R..x+R is one run, in Morton order every cell is its own.
 #define ROWS_BEGIN(P, c) \
     int R_ = (P)->reach; \
     int x0_ = MAX((c).x - R_, 0), x1_ = MIN((c).x + R_, (P)->gx - 1); \
-    for (int z_ = MAX((c).z - R_, 0); z_ <= MIN((c).z + R_, (P)->gz - 1); ++z_) { \
-        for (int y_ = MAX((c).y - R_, 0); y_ <= MIN((c).y + R_, (P)->gy - 1); ++y_) { \
-            uint row_ = ((uint)z_ * (uint)(P)->gy + (uint)y_) * (uint)(P)->gx; \
-            uint b_ = cell_start[row_ + x0_], e_ = cell_start[row_ + x1_ + 1]; \
-            for (uint t = b_; t < e_; ++t) {
-#define ROWS_END }}}
+    int y0_ = MAX((c).y - R_, 0), y1_ = MIN((c).y + R_, (P)->gy - 1); \
+    int z0_ = MAX((c).z - R_, 0), z1_ = MIN((c).z + R_, (P)->gz - 1); \
+    int span_ = (P)->morton ? 1 : x1_ - x0_ + 1; \
+    uint sy_ = (uint)(P)->gx, sz_ = (uint)(P)->gx * (uint)(P)->gy; \
+    uint x_first_ = axis_code(x0_, (P)->mask_x, 1u, P), y_first_ = axis_code(y0_, (P)->mask_y, sy_, P); \
+    uint zc_ = axis_code(z0_, (P)->mask_z, sz_, P); \
+    for (int z_ = z0_; z_ <= z1_; ++z_, zc_ = next_code(zc_, (P)->mask_z, sz_, P)) { \
+        uint yc_ = y_first_; \
+        for (int y_ = y0_; y_ <= y1_; ++y_, yc_ = next_code(yc_, (P)->mask_y, sy_, P)) { \
+            uint xc_ = x_first_; \
+            for (int x_ = x0_; x_ <= x1_; x_ += span_, xc_ = next_code(xc_, (P)->mask_x, 1u, P)) { \
+                uint first_ = xc_ + yc_ + zc_; \
+                uint b_ = cell_start[first_], e_ = cell_start[first_ + (uint)span_]; \
+                for (uint t = b_; t < e_; ++t) {
+#define ROWS_END }}}}
 
 INLINE void density_rows(const bool reordered, uint k, PARAMS P, __global const float4* pos,
                          __global const uint* order, __global const uint* cell_start, __global float4* xr,

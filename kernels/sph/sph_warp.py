@@ -4,8 +4,9 @@ input; xr and x' carry rho in w). The step's constants are one `Params` struct a
 compiled module serves every N, scene and cell size. Warp exposes no addressable shared memory in
 SIMT code: brute force reads its neighbours straight from global memory (L1-cached on CUDA).
 The grid-counting build is the shared one (kernels/shared/uniform_grid_warp.py) from the cell ids
-grid_cells writes. Every gather visits its neighbours in a fixed order and writes its own particle
-(bit-deterministic where that order is: not atomic-buckets' slots)."""
+grid_cells writes; grid-radix's pairs (radix_keys) are sorted by wp.utils.radix_sort_pairs.
+Every gather visits its neighbours in a fixed order and writes its own particle (bit-deterministic
+where that order is: not atomic-buckets' slots)."""
 
 # no `from __future__ import annotations`: Warp reads the kernels' types from live annotations
 
@@ -35,6 +36,10 @@ class Params:
     lo: wp.vec3
     hi: wp.vec3
     e: float
+    morton: int  # cell ids in Morton order (else row-major)
+    mask_x: int  # the bits of a Morton id that are x's, y's and z's
+    mask_y: int
+    mask_z: int
 
 
 @wp.func
@@ -48,9 +53,41 @@ def cell_coord(p: float, lo: float, g: int, prm: Params):
     return int(wp.min(q, float(g - 1)))
 
 
+# A cell id is the sum of three axis codes (sph.cl says how): row-major x, y G_x, z G_x G_y;
+# Morton the axis's bits deposited at its mask's bits (ids < 2^27: int arithmetic suffices).
+@wp.func
+def deposit_bits(v: int, mask: int):
+    """Bit k of v to the k-th lowest set bit of mask."""
+    out = int(0)
+    rest = int(v)
+    m = int(mask)
+    while m != 0:
+        if (rest & 1) != 0:
+            out = out | (m & (-m))
+        rest = rest >> 1
+        m = m & (m - 1)
+    return out
+
+
+@wp.func
+def axis_code(c: int, mask: int, stride: int, prm: Params):
+    if prm.morton != 0:
+        return deposit_bits(c, mask)
+    return c * stride
+
+
+@wp.func
+def next_code(code: int, mask: int, stride: int, prm: Params):
+    """The code of the next cell along an axis (Morton: a masked increment)."""
+    if prm.morton != 0:
+        return ((code | ~mask) + 1) & mask
+    return code + stride
+
+
 @wp.func
 def cell_id(cx: int, cy: int, cz: int, prm: Params):
-    return (cz * prm.gy + cy) * prm.gx + cx
+    return axis_code(cx, prm.mask_x, 1, prm) + axis_code(cy, prm.mask_y, prm.gx, prm) \
+        + axis_code(cz, prm.mask_z, prm.gx * prm.gy, prm)
 
 
 @wp.func
@@ -161,8 +198,8 @@ def reorder(pos: wp.array(dtype=wp.vec4), vel: wp.array(dtype=wp.vec4), order: w
 
 
 # Work-item k: with `reordered`, the k-th particle in cell order (the state sorted, neighbours at
-# their sorted index t); otherwise particle k (neighbours through order[t]). (2R + 1)^2 rows
-# (dz, dy) of cells x-R..x+R, contiguous in cell order, the same order either way.
+# their sorted index t); otherwise particle k (neighbours through order[t]). The searched cells in
+# (z, y, x) order as runs contiguous in the sorted order, the same order either way.
 @wp.kernel(enable_backward=False)
 def density_rows(pos: wp.array(dtype=wp.vec4), order: wp.array(dtype=wp.uint32),
                  cell_start: wp.array(dtype=wp.uint32), xr: wp.array(dtype=wp.vec4),
@@ -175,20 +212,36 @@ def density_rows(pos: wp.array(dtype=wp.vec4), order: wp.array(dtype=wp.uint32),
     R = prm.reach
     x0 = wp.max(c[0] - R, 0)
     x1 = wp.min(c[0] + R, prm.gx - 1)
+    span = x1 - x0 + 1  # row-major: a row of cells is one run of the sorted order
+    if prm.morton != 0:
+        span = 1  # Morton: every cell its own run
     rho = float(0.0)
     cnt = int(0)
-    for z in range(wp.max(c[2] - R, 0), wp.min(c[2] + R, prm.gz - 1) + 1):
-        for y in range(wp.max(c[1] - R, 0), wp.min(c[1] + R, prm.gy - 1) + 1):
-            row = (z * prm.gy + y) * prm.gx
-            for t in range(int(cell_start[row + x0]), int(cell_start[row + x1 + 1])):
-                j = t
-                if reordered == 0:
-                    j = int(order[t])
-                d = xyz(pos[j]) - xi
-                d2 = wp.dot(d, d)
-                if d2 < prm.h2:
-                    rho = rho + density_term(d2, prm)
-                    cnt = cnt + 1
+    y0 = wp.max(c[1] - R, 0)
+    z0 = wp.max(c[2] - R, 0)
+    sy = prm.gx
+    sz = prm.gx * prm.gy
+    x_first = axis_code(x0, prm.mask_x, 1, prm)
+    y_first = axis_code(y0, prm.mask_y, sy, prm)
+    zc = int(axis_code(z0, prm.mask_z, sz, prm))
+    for z in range(z0, wp.min(c[2] + R, prm.gz - 1) + 1):
+        yc = int(y_first)
+        for y in range(y0, wp.min(c[1] + R, prm.gy - 1) + 1):
+            xc = int(x_first)
+            for x in range(x0, x1 + 1, span):
+                first = xc + yc + zc
+                for t in range(int(cell_start[first]), int(cell_start[first + span])):
+                    j = t
+                    if reordered == 0:
+                        j = int(order[t])
+                    d = xyz(pos[j]) - xi
+                    d2 = wp.dot(d, d)
+                    if d2 < prm.h2:
+                        rho = rho + density_term(d2, prm)
+                        cnt = cnt + 1
+                xc = next_code(xc, prm.mask_x, 1, prm)
+            yc = next_code(yc, prm.mask_y, sy, prm)
+        zc = next_code(zc, prm.mask_z, sz, prm)
     xr[k] = wp.vec4(xi[0], xi[1], xi[2], prm.c6 * rho)
     if prm.write_counts != 0:
         me = k
@@ -212,24 +265,40 @@ def force_rows(xr: wp.array(dtype=wp.vec4), vel: wp.array(dtype=wp.vec4), order:
     R = prm.reach
     x0 = wp.max(c[0] - R, 0)
     x1 = wp.min(c[0] + R, prm.gx - 1)
+    span = x1 - x0 + 1  # row-major: a row of cells is one run of the sorted order
+    if prm.morton != 0:
+        span = 1  # Morton: every cell its own run
     fp = wp.vec3(0.0)
     fv = wp.vec3(0.0)
-    for z in range(wp.max(c[2] - R, 0), wp.min(c[2] + R, prm.gz - 1) + 1):
-        for y in range(wp.max(c[1] - R, 0), wp.min(c[1] + R, prm.gy - 1) + 1):
-            row = (z * prm.gy + y) * prm.gx
-            for t in range(int(cell_start[row + x0]), int(cell_start[row + x1 + 1])):
-                j = t
-                if reordered == 0:
-                    j = int(order[t])
-                o = xr[j]
-                d = xyz(o) - xi
-                d2 = wp.dot(d, d)
-                if d2 < prm.h2 and d2 > 0.0:
-                    r = wp.sqrt(d2)
-                    hr = prm.h - r
-                    p_j = prm.k * (o[3] - prm.rho0)
-                    fp = fp + ((p_i + p_j) / (2.0 * o[3]) * (hr * hr / r)) * d
-                    fv = fv + (hr / o[3]) * (xyz(vel[j]) - vi)
+    y0 = wp.max(c[1] - R, 0)
+    z0 = wp.max(c[2] - R, 0)
+    sy = prm.gx
+    sz = prm.gx * prm.gy
+    x_first = axis_code(x0, prm.mask_x, 1, prm)
+    y_first = axis_code(y0, prm.mask_y, sy, prm)
+    zc = int(axis_code(z0, prm.mask_z, sz, prm))
+    for z in range(z0, wp.min(c[2] + R, prm.gz - 1) + 1):
+        yc = int(y_first)
+        for y in range(y0, wp.min(c[1] + R, prm.gy - 1) + 1):
+            xc = int(x_first)
+            for x in range(x0, x1 + 1, span):
+                first = xc + yc + zc
+                for t in range(int(cell_start[first]), int(cell_start[first + span])):
+                    j = t
+                    if reordered == 0:
+                        j = int(order[t])
+                    o = xr[j]
+                    d = xyz(o) - xi
+                    d2 = wp.dot(d, d)
+                    if d2 < prm.h2 and d2 > 0.0:
+                        r = wp.sqrt(d2)
+                        hr = prm.h - r
+                        p_j = prm.k * (o[3] - prm.rho0)
+                        fp = fp + ((p_i + p_j) / (2.0 * o[3]) * (hr * hr / r)) * d
+                        fv = fv + (hr / o[3]) * (xyz(vel[j]) - vi)
+                xc = next_code(xc, prm.mask_x, 1, prm)
+            yc = next_code(yc, prm.mask_y, sy, prm)
+        zc = next_code(zc, prm.mask_z, sz, prm)
     me = k
     if reordered != 0:
         me = int(order[k])
@@ -313,3 +382,34 @@ def force_buckets(xr: wp.array(dtype=wp.vec4), vel: wp.array(dtype=wp.vec4), cou
                         fp = fp + ((p_i + p_j) / (2.0 * o[3]) * (hr * hr / r)) * d
                         fv = fv + (hr / o[3]) * (xyz(vel[j]) - vi)
     finish(i, xi, vi, own[3], fp, fv, pos_out, vel_out, prm)
+
+
+# ---- grid-radix: wp.utils.radix_sort_pairs over (cell id, index) pairs ----------------------------
+@wp.kernel(enable_backward=False)
+def radix_keys(pos: wp.array(dtype=wp.vec4), keys: wp.array(dtype=wp.uint32), values: wp.array(dtype=wp.uint32),
+               prm: Params):
+    """The sort's input: each particle's cell id and its index."""
+    i = wp.tid()
+    if i >= prm.n:
+        return
+    c = cell_of(xyz(pos[i]), prm)
+    keys[i] = wp.uint32(cell_id(c[0], c[1], c[2], prm))
+    values[i] = wp.uint32(i)
+
+
+@wp.kernel(enable_backward=False)
+def radix_cell_start(keys: wp.array(dtype=wp.uint32), cell_start: wp.array(dtype=wp.uint32), n: int, cells: int):
+    """cell_start[c] = the first sorted position whose key is >= c (cells + 1 entries, the last n):
+    a binary search per cell."""
+    c = wp.tid()
+    if c > cells:
+        return
+    lo = int(0)
+    hi = n
+    while lo < hi:
+        mid = lo + (hi - lo) // 2
+        if int(keys[mid]) < c:
+            lo = mid + 1
+        else:
+            hi = mid
+    cell_start[c] = wp.uint32(lo)

@@ -47,8 +47,7 @@ def grid_buffers(device, n: int, cells: int, shader: Callable[..., Any]) -> Grid
         grid.scan_out.append(device.empty((size,), np.uint32))
     grid.sink = device.empty((1,), np.uint32)
     grid.shaders = {"count": shader("KERNEL_GRID_COUNT"), "scatter": shader("KERNEL_SCATTER"),
-                    "rank": shader("KERNEL_RANK"), "scan": shader("KERNEL_SCAN_BLOCKS", SCAN_SHARED),
-                    "add": shader("KERNEL_ADD_OFFSETS")}
+                    "rank": shader("KERNEL_RANK"), **scan_shaders(shader)}
     return grid
 
 
@@ -60,20 +59,39 @@ def build_sorted_grid(device, groups: int, bind_params: Callable[[], None], pos,
     bind_params()
     s["count"].dispatch(groups, {0: pos, 5: grid.count, 6: grid.cell_of, 7: grid.slot_of})
     device.barrier()
-    ins, outs = [grid.count, *grid.scan_in], [grid.cell_start, *grid.scan_out]
-    for level, size in enumerate(grid.levels):
-        sums = ins[level + 1] if level + 1 < len(ins) else grid.sink
-        s["scan"].dispatch(-(-size // SCAN_BLOCK), {0: ins[level], 1: outs[level], 2: sums}, n=size)
-        device.barrier()
-    for level in range(len(grid.levels) - 2, -1, -1):
-        size = grid.levels[level]
-        s["add"].dispatch(-(-size // SCAN_LOCAL), {1: outs[level], 2: outs[level + 1]}, n=size)
-        device.barrier()
+    exclusive_scan(device, s, grid.levels, [grid.count, *grid.scan_in], [grid.cell_start, *grid.scan_out], grid.sink)
     bind_params()
     s["scatter"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.slot_of})
     device.barrier()
     s["rank"].dispatch(groups, {4: grid.unsorted, 5: grid.cell_start, 6: grid.cell_of, 7: grid.order})
     device.barrier()
+
+
+def scan_shaders(shader: Callable[..., Any]) -> dict:
+    """The scan's two entries of the workload's shader file ("scan", "add")."""
+    return {"scan": shader("KERNEL_SCAN_BLOCKS", SCAN_SHARED), "add": shader("KERNEL_ADD_OFFSETS")}
+
+
+def scan_buffers(device, size: int) -> tuple[tuple[int, ...], list, list, Any]:
+    """Scratch of an exclusive scan of `size` uint32 values: (levels, upper inputs, upper outputs,
+    the top level's sink)."""
+    levels = scan_levels(size - 1)
+    ins = [device.empty((s,), np.uint32) for s in levels[1:]]
+    outs = [device.empty((s,), np.uint32) for s in levels[1:]]
+    return levels, ins, outs, device.empty((1,), np.uint32)
+
+
+def exclusive_scan(device, shaders: dict, levels: tuple, ins: list, outs: list, sink) -> None:
+    """Dispatch the exclusive scan ins[0] -> outs[0] (levels[0] values; the upper levels' block
+    sums in ins[1:] / outs[1:]) with the shaders of scan_shaders, a barrier after each pass."""
+    for level, size in enumerate(levels):
+        sums = ins[level + 1] if level + 1 < len(ins) else sink
+        shaders["scan"].dispatch(-(-size // SCAN_BLOCK), {0: ins[level], 1: outs[level], 2: sums}, n=size)
+        device.barrier()
+    for level in range(len(levels) - 2, -1, -1):
+        size = levels[level]
+        shaders["add"].dispatch(-(-size // SCAN_LOCAL), {1: outs[level], 2: outs[level + 1]}, n=size)
+        device.barrier()
 
 
 def download(device, grid: GridBuffers, n: int) -> dict[str, np.ndarray]:

@@ -26,13 +26,19 @@ force + integrate pass, both gathers (each particle writes its own result: deter
 Variants (the neighbour search):
 - brute-force: every particle against every other (tiles in local memory): the oracle.
 - grid-counting: the uniform grid by a stable counting sort (the shared build,
-  gpgpu/workloads/shared), then gathers over the (2R + 1)^3 cells around a particle's own as
-  contiguous rows of 2R + 1 cells in cell order. Axis reorder=yes copies the state into cell order
-  first (sorted by the linear cell id (z G_y + y) G_x + x, row-major: not Morton order).
-- grid-radix: the uniform grid by an LSD radix sort of (cell id, index) pairs instead (4-bit
-  digits, one pass per digit of the largest cell id: per-chunk digit counts, the shared scan,
-  a stable in-order scatter per chunk), cell_start by a binary search per cell, then the same
-  gathers (reorder axis too). Written in OpenCL C only: GLSL and Warp skip it with that reason.
+  gpgpu/workloads/shared), then gathers over the (2R + 1)^3 cells around a particle's own.
+  Axis cell_order: the cells' linear id is row-major, (z G_y + y) G_x + x (the gathers read
+  (2R + 1)^2 rows of 2R + 1 cells, each row one contiguous run of the sorted order), or Morton
+  (x, y and z bits interleaved over a cube of 2^b cells a side, b the bits of the longest axis:
+  neighbouring cells mostly near in memory; the gathers read each cell's run on its own). Both
+  visit cells in the same (z, y, x) order and a cell's particles by index: the sums are the same.
+  Axis reorder=yes copies the state into cell order first (the sorted order of the cell ids),
+  reorder=no reads it in its own order through the sorted indices.
+- grid-radix: the uniform grid by a radix sort of (cell id, index) pairs instead, then the
+  same gathers (reorder and cell_order too), cell_start by a binary search per cell. OpenCL C and
+  GLSL: an LSD sort of our own (4-bit digits, one pass per digit of the largest cell id: per-chunk
+  digit counts, the shared scan, a stable in-order scatter per chunk). Warp:
+  wp.utils.radix_sort_pairs over the id's bits (CUB's radix sort on CUDA, Warp's own on the CPU).
 - atomic-buckets: fixed-capacity cell lists filled by atomic slots; an overflow fails the check by
   name ("bucket overflow"); the slot order is the atomics': not bit-deterministic.
 - library: NumPy float32 brute force (all pairs by chunks of rows, then the pair terms summed by
@@ -73,7 +79,9 @@ AXES = [
     Axis("cell_size", "str", ("h",), choices=("h", "h/2"), role="memory",
          help="grid cell size: h (27 cells searched) or h/2 (125 cells)"),
     Axis("reorder", "str", ("yes",), choices=("yes", "no"), role="memory",
-         help="grid-counting: copy the state into cell order before the gathers"),
+         help="grid variants: copy the state into cell order before the gathers"),
+    Axis("cell_order", "str", ("row-major",), choices=sph_model.CELL_ORDERS, role="memory",
+         help="grid variants: the cells' linear order (row-major, or morton: x, y, z bits interleaved)"),
     Axis("capacity", "int", (32,), minimum=1, maximum=1024, role="memory",
          help="atomic-buckets: particles a cell's bucket holds (more overflow and fail the check)"),
 ]
@@ -81,9 +89,9 @@ AXES = [
 VARIANTS = [
     Variant("grid-counting", "uniform grid by a stable counting sort (shared build), gathers over the "
             "searched cells as contiguous rows; reorder=yes reads the state in cell order",
-            ("local_size", "cell_size", "reorder"), traits=frozenset({"grid", "sorted"})),
-    Variant("grid-radix", "uniform grid by an LSD radix sort of (cell id, index) pairs (4-bit digits, stable), "
-            "then the grid-counting gathers; OpenCL only so far", ("local_size", "cell_size", "reorder"),
+            ("local_size", "cell_size", "reorder", "cell_order"), traits=frozenset({"grid", "sorted"})),
+    Variant("grid-radix", "uniform grid by an LSD radix sort of (cell id, index) pairs (stable), then the "
+            "grid-counting gathers", ("local_size", "cell_size", "reorder", "cell_order"),
             traits=frozenset({"grid", "sorted"})),
     Variant("atomic-buckets", "fixed-capacity cell buckets filled by atomic slots (overflow detected), "
             "gathers over the searched cells' slots; slot order varies run to run",

@@ -21,21 +21,36 @@ PARAM_FIELDS = (
     ("cv", np.float32), ("k", np.float32), ("rho0", np.float32), ("dt", np.float32),
     ("inv_cell", np.float32), ("grav_x", np.float32), ("grav_y", np.float32), ("grav_z", np.float32),
     ("lo_x", np.float32), ("lo_y", np.float32), ("lo_z", np.float32), ("hi_x", np.float32),
-    ("hi_y", np.float32), ("hi_z", np.float32), ("e", np.float32), ("pad0", np.float32),
+    ("hi_y", np.float32), ("hi_z", np.float32), ("e", np.float32), ("morton", np.uint32),
+    ("mask_x", np.uint32), ("mask_y", np.uint32), ("mask_z", np.uint32), ("pad0", np.uint32),
 )
 PARAM_DTYPE = np.dtype(list(PARAM_FIELDS))
 MAX_CELLS = 2**27  # more cells than this (the h/2 grid of a large warp-example box) is a skip
+RADIX_BITS = 4  # grid-radix's digit width (OpenCL, GLSL): 16 private counters per work-item
+RADIX_ITEMS = 16  # keys per work-item's chunk
+
+
+def radix_passes(cells: int) -> int:
+    """grid-radix's LSD passes: one per RADIX_BITS-bit digit of the largest cell id."""
+    return max(1, -(-max(1, (cells - 1).bit_length()) // RADIX_BITS))
+
+
+def radix_chunks(n: int) -> int:
+    return max(1, -(-n // RADIX_ITEMS))
 
 
 def param_values(model: Model, capacity: int = 0, write_counts: bool = False) -> dict[str, float | int]:
     gx, gy, gz = model.dims
     g, lo, hi = model.gravity, model.lo, model.hi
+    masks = model.morton_masks
     return {"n": model.n, "gx": gx, "gy": gy, "gz": gz, "reach": model.reach, "walls": int(model.walls),
             "write_counts": int(write_counts), "capacity": capacity,
             "h": model.h, "h2": model.h2, "c6": model.c6, "cs": model.cs, "cv": model.cv, "k": model.k,
             "rho0": model.rho0, "dt": model.dt, "inv_cell": model.inv_cell,
             "grav_x": g[0], "grav_y": g[1], "grav_z": g[2], "lo_x": lo[0], "lo_y": lo[1], "lo_z": lo[2],
-            "hi_x": hi[0], "hi_y": hi[1], "hi_z": hi[2], "e": model.restitution, "pad0": 0.0}
+            "hi_x": hi[0], "hi_y": hi[1], "hi_z": hi[2], "e": model.restitution,
+            "morton": int(model.cell_order == "morton"), "mask_x": masks[0], "mask_y": masks[1], "mask_z": masks[2],
+            "pad0": 0}
 
 
 def param_block(model: Model, capacity: int = 0, write_counts: bool = False) -> np.ndarray:
@@ -66,10 +81,10 @@ class Plan:
         shape = {"local_size": self.local_size, "groups": self.groups, "scene": self.model.scene.name}
         if self.variant != "brute-force":
             shape.update(cell_size=self.model.cell, dims=list(self.model.dims), searched=self.model.searched)
-        if self.variant == "grid-radix":
-            shape["reorder"] = self.reorder
+        if self.variant in ("grid-counting", "grid-radix"):
+            shape.update(reorder=self.reorder, cell_order=self.model.cell_order, cells=self.model.cells)
         if self.variant == "grid-counting":
-            shape.update(reorder=self.reorder, scan_levels=list(uniform_grid.scan_levels(self.model.cells)))
+            shape["scan_levels"] = list(uniform_grid.scan_levels(self.model.cells))
         if self.variant == "atomic-buckets":
             shape["capacity"] = self.capacity
         return shape
@@ -111,8 +126,9 @@ def own_traffic(pl: Plan) -> Traffic:
         if pl.variant == "grid-counting":
             reads += uniform_grid.build_bytes(n, m.cells) + (2 * 32 * n if pl.reorder else 0)
         elif pl.variant == "grid-radix":  # per pass: keys read twice, pairs written; histograms; the search
-            passes = max(1, -(-max(1, (m.cells - 1).bit_length()) // 4))
-            reads += passes * (4 * n * 3 + 8 * n + 4 * 16 * 3 * max(1, n // 16)) + 4 * m.cells * 16 \
+            digits = 1 << RADIX_BITS
+            reads += radix_passes(m.cells) * (4 * n * 3 + 8 * n + 4 * digits * 3 * radix_chunks(n)) \
+                + 4 * m.cells * 16 \
                 + (2 * 32 * n if pl.reorder else 0)
         else:
             reads += 4 * m.cells + 8 * n + int(4 * n * cand)
@@ -132,7 +148,21 @@ def cell_coords(x: np.ndarray, model: Model) -> np.ndarray:
     return np.minimum(q, np.array(model.dims, np.float32) - 1).astype(np.int64)
 
 
+def deposit_bits(v: np.ndarray, mask: int) -> np.ndarray:
+    """Bit k of v to the k-th lowest set bit of mask: one axis of a Morton id."""
+    out = np.zeros_like(v)
+    k = 0
+    for position in range(mask.bit_length()):
+        if mask >> position & 1:
+            out |= ((v >> k) & 1) << position
+            k += 1
+    return out
+
+
 def cell_ids(coords: np.ndarray, model: Model) -> np.ndarray:
+    """The kernels' linear cell ids of integer cell coordinates (n, 3), in the model's cell order."""
+    if model.cell_order == "morton":
+        return sum(deposit_bits(coords[:, axis], mask) for axis, mask in enumerate(model.morton_masks))
     gx, gy, _ = model.dims
     return (coords[:, 2] * gy + coords[:, 1]) * gx + coords[:, 0]
 

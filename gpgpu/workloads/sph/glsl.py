@@ -14,10 +14,11 @@ from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_glsl as uniform_grid
 from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.spec import Cell, Launch
-from gpgpu.workloads.sph.geometry import Plan, max_candidates, own_traffic, pack, param_block, plan, require_fits
+from gpgpu.workloads.sph.geometry import (RADIX_BITS, RADIX_ITEMS, Plan, max_candidates, own_traffic, pack,
+                                          param_block, plan, radix_chunks, radix_passes, require_fits)
 
 KERNEL_FILE = "sph/sph.comp"
-VARIANTS = ("brute-force", "grid-counting", "atomic-buckets")
+VARIANTS = ("brute-force", "grid-counting", "grid-radix", "atomic-buckets")
 INVOCATIONS = "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS"
 
 
@@ -55,8 +56,11 @@ class Stepper:
             self.items = device.empty((pl.model.cells * pl.capacity,), np.uint32)
             self.overflow = device.empty((1,), np.uint32)
         else:
-            require_local_size(shared.SCAN_LOCAL, info.max_work_group_size, INVOCATIONS + " (the counting sort's scan)")
-            self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells, shader)
+            require_local_size(shared.SCAN_LOCAL, info.max_work_group_size, INVOCATIONS + " (the sort's scan)")
+            if pl.variant == "grid-radix":
+                self.radix = RadixBuild(device, pl, shader)
+            else:
+                self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells, shader)
             self.density = shader("KERNEL_DENSITY_ROWS", REORDERED=int(pl.reorder))
             self.force = shader("KERNEL_FORCE_ROWS", REORDERED=int(pl.reorder))
             if pl.reorder:
@@ -75,8 +79,8 @@ class Stepper:
             dev.require_loop(m.searched * (1 + pl.capacity), f"atomic-buckets' walk of {m.searched} buckets")
         elif x is not None and len(x):
             most, candidates = max_candidates(x, m)
-            rows = (2 * m.reach + 1) ** 2
-            dev.require_loop(margin * candidates + rows, f"grid-counting's walk of its {m.searched} cells")
+            spans = (2 * m.reach + 1) ** (2 if m.cell_order == "row-major" else 3)  # contiguous runs of cells
+            dev.require_loop(margin * candidates + spans, f"the grid gather's walk of its {m.searched} cells")
             dev.require_loop(margin * most, "the counting sort's rank within a cell")
 
     def bind_params(self) -> None:
@@ -117,12 +121,16 @@ class Stepper:
             dev.barrier()
             self.force.dispatch(pl.groups, {1: vel, 4: self.xr, **out, **buckets})
         else:
-            uniform_grid.build_sorted_grid(dev, pl.groups, self.bind_params, pos, self.grid)
-            grid = {6: self.grid.cell_start, 7: self.grid.order}
+            if pl.variant == "grid-radix":
+                order, start = self.radix.enqueue(self, pos)
+            else:
+                uniform_grid.build_sorted_grid(dev, pl.groups, self.bind_params, pos, self.grid)
+                order, start = self.grid.order, self.grid.cell_start
+            grid = {6: start, 7: order}
             self.bind_params()
             if pl.reorder:
                 spos, svel = self.sorted
-                self.reorder.dispatch(pl.groups, {0: pos, 1: vel, 2: spos, 3: svel, 7: self.grid.order})
+                self.reorder.dispatch(pl.groups, {0: pos, 1: vel, 2: spos, 3: svel, 7: order})
                 dev.barrier()
                 pos, vel = spos, svel
             self.density.dispatch(pl.groups, {0: pos, 4: self.xr, 5: self.counts, **grid})
@@ -142,7 +150,62 @@ class Stepper:
         return out
 
     def grid_arrays(self) -> dict[str, np.ndarray]:
+        if self.pl.variant == "grid-radix":
+            return self.radix.download(self.device)
         return uniform_grid.download(self.device, self.grid, self.pl.n)
+
+
+class RadixBuild:
+    """grid-radix's build: sph.cl's LSD radix sort of (cell id, index) pairs, RADIX_BITS per pass
+    (per-chunk digit counts, the shared scan, a stable in-order scatter per chunk), then cell_start
+    by a binary search per cell. order / cell_start mean what the counting sort's do."""
+
+    ENTRIES = ("keys", "count", "scatter", "cell_start")
+
+    def __init__(self, device, pl: Plan, shader):
+        n, cells = max(pl.n, 1), pl.model.cells
+        device.check_storage(4 * (cells + 1), "grid-radix's cell offsets")
+        self.n, self.cells = pl.n, cells
+        self.chunks, self.passes = radix_chunks(pl.n), radix_passes(cells)
+        self.keys = [device.empty((n,), np.uint32) for _ in range(2)]
+        self.values = [device.empty((n,), np.uint32) for _ in range(2)]
+        size = (1 << RADIX_BITS) * self.chunks
+        self.hist, self.offsets = device.empty((size,), np.uint32), device.empty((size,), np.uint32)
+        self.scan = uniform_grid.scan_buffers(device, size)
+        self.cell_start = device.empty((cells + 1,), np.uint32)
+        self.order = self.values[self.passes % 2]  # where the last pass leaves the indices
+        digits = {"RADIX_BITS": RADIX_BITS, "RADIX_ITEMS": RADIX_ITEMS}
+        self.shaders = {name: shader(f"KERNEL_RADIX_{name.upper()}", **digits) for name in self.ENTRIES}
+        self.shaders.update(uniform_grid.scan_shaders(shader))
+
+    def enqueue(self, st: Stepper, pos) -> tuple[Any, Any]:
+        """Dispatch the build from positions `pos`; returns (order, cell_start)."""
+        dev, s, ls = st.device, self.shaders, st.pl.local_size
+        chunk_groups = -(-self.chunks // ls)
+        st.bind_params()
+        s["keys"].dispatch(st.pl.groups, {0: pos, 4: self.keys[0], 5: self.values[0]})
+        dev.barrier()
+        levels, ins, outs, sink = self.scan
+        for p in range(self.passes):
+            src, dst, shift = p % 2, (p + 1) % 2, RADIX_BITS * p
+            st.bind_params()
+            s["count"].dispatch(chunk_groups, {4: self.keys[src], 5: self.hist}, shift=shift, chunks=self.chunks)
+            dev.barrier()
+            uniform_grid.exclusive_scan(dev, s, levels, [self.hist, *ins], [self.offsets, *outs], sink)
+            st.bind_params()
+            s["scatter"].dispatch(chunk_groups, {4: self.keys[src], 5: self.values[src], 6: self.offsets,
+                                                 2: self.keys[dst], 3: self.values[dst]},
+                                  shift=shift, chunks=self.chunks)
+            dev.barrier()
+        st.bind_params()
+        s["cell_start"].dispatch(-(-(self.cells + 1) // ls), {4: self.keys[self.passes % 2], 6: self.cell_start},
+                                 cells=self.cells)
+        dev.barrier()
+        return self.order, self.cell_start
+
+    def download(self, device) -> dict[str, np.ndarray]:
+        return {"order": device.download(self.order, (max(self.n, 1),), np.uint32)[:self.n],
+                "cell_start": device.download(self.cell_start, (self.cells + 1,), np.uint32)}
 
 
 def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:
@@ -159,5 +222,4 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
 
 IMPLEMENTATIONS = {name: setup for name in VARIANTS}
-UNSUPPORTED = {"warp-example": "Warp's example_sph runs on the warp backend only",
-               "grid-radix": "grid-radix's radix-sort build is written in OpenCL C only (not yet in GLSL)"}
+UNSUPPORTED = {"warp-example": "Warp's example_sph runs on the warp backend only"}

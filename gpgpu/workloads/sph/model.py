@@ -27,6 +27,7 @@ import numpy as np
 F32 = np.float32
 U = 2.0**-24  # float32 unit roundoff
 SCENES = ("dam-break", "warp-example")
+CELL_ORDERS = ("row-major", "morton")
 WARP_N = 62_500  # example_sph's particles (25 x 100 x 25 on a lattice of spacing h)
 
 
@@ -62,13 +63,17 @@ SCENE = {s.name: s for s in (DAM_BREAK, WARP_EXAMPLE)}
 
 @dataclass(frozen=True)
 class Model:
-    """A scene at n particles with a cell size (`cell` = "h": 27 cells searched, "h/2": 125)."""
+    """A scene at n particles with a cell size (`cell` = "h": 27 cells searched, "h/2": 125) and a
+    linear order of the grid's cells (`cell_order`: "row-major" (z G_y + y) G_x + x, or "morton":
+    the bits of x, y and z interleaved, each axis with the bits its cell count needs: see
+    morton_masks)."""
 
     n: int
     scene: Scene = DAM_BREAK
     cell: str = "h"
     walls: bool = True
     gravity_on: bool = True
+    cell_order: str = "row-major"
 
     # float32-rounded constants (what the kernels get)
     @cached_property
@@ -142,7 +147,26 @@ class Model:
         return tuple(max(1, math.ceil(b / self.cell_size)) for b in self.hi)
 
     @property
+    def morton_masks(self) -> tuple[int, int, int]:
+        """The bits of a Morton cell id that belong to x, y and z. From the lowest id bit up, round
+        by round, each axis that still has bits takes the next one (x, then y, then z); an axis of
+        G cells has the bits of G - 1. With equal counts this is the classic 3-D Morton code; a
+        flat box's short axis runs out first, so ids stay below 2^(bits of all three) rather than
+        a cube of the longest axis (up to 8x the box's cells, not 26x for the dam break's box)."""
+        bits = [(g - 1).bit_length() for g in self.dims]
+        masks, position = [0, 0, 0], 0
+        for b in range(max(bits)):
+            for axis in range(3):
+                if b < bits[axis]:
+                    masks[axis] |= 1 << position
+                    position += 1
+        return tuple(masks)
+
+    @property
     def cells(self) -> int:
+        """Linear cell ids: 0 .. cells - 1 (Morton ids include some of no cell in the box)."""
+        if self.cell_order == "morton":
+            return 1 << sum(m.bit_count() for m in self.morton_masks)
         gx, gy, gz = self.dims
         return gx * gy * gz
 
@@ -357,4 +381,5 @@ def compare(x_in: np.ndarray, v_in: np.ndarray, got: dict, ref: dict, model: Mod
 
 
 def model_for(params: dict) -> Model:
-    return Model(int(params["n"]), SCENE[str(params.get("scene", "dam-break"))], str(params.get("cell_size", "h")))
+    return Model(int(params["n"]), SCENE[str(params.get("scene", "dam-break"))], str(params.get("cell_size", "h")),
+                 cell_order=str(params.get("cell_order", "row-major")))

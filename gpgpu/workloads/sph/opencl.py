@@ -15,15 +15,14 @@ from gpgpu.workloads import shared
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_opencl as uniform_grid
 from gpgpu.workloads.shared.stepping import step_launch
-from gpgpu.workloads.sph.geometry import Plan, own_traffic, pack, param_block, plan, require_fits
+from gpgpu.workloads.sph.geometry import (RADIX_BITS, RADIX_ITEMS, Plan, own_traffic, pack, param_block, plan,
+                                          radix_chunks, radix_passes, require_fits)
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "sph/sph.cl"
 VARIANTS = ("brute-force", "grid-counting", "grid-radix", "atomic-buckets")
 REPORTED = {"brute-force": "force_brute", "grid-counting": "force_reordered", "grid-radix": "force_reordered",
             "atomic-buckets": "force_buckets"}
-RADIX_BITS = 4  # digit width: 16 private counters per work-item
-RADIX_ITEMS = 16  # keys per work-item's chunk
 MAX_WG = "the device's max work-group size"
 
 
@@ -139,8 +138,8 @@ class RadixBuffers:
     def __init__(self, device, pl: Plan):
         n, cells = max(pl.n, 1), pl.model.cells
         self.n, self.cells = pl.n, cells
-        self.chunks = max(1, -(-pl.n // RADIX_ITEMS))
-        self.passes = max(1, -(-max(1, (cells - 1).bit_length()) // RADIX_BITS))
+        self.chunks = radix_chunks(pl.n)
+        self.passes = radix_passes(cells)
         self.keys = [device.empty((n,), np.uint32) for _ in range(2)]
         self.values = [device.empty((n,), np.uint32) for _ in range(2)]
         size = (1 << RADIX_BITS) * self.chunks

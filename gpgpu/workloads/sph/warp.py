@@ -3,7 +3,8 @@ warp-example baseline: one substep of Warp's own, unmodified examples/core/examp
 
 Warp runs a CPU kernel on one thread (effective block_dim 1): local_size means nothing there (the
 harness runs the first value swept). The grid-counting build is the shared one
-(gpgpu/workloads/shared/uniform_grid_warp.py) from the cell ids grid_cells writes."""
+(gpgpu/workloads/shared/uniform_grid_warp.py) from the cell ids grid_cells writes; grid-radix
+sorts (cell id, index) pairs with Warp's own wp.utils.radix_sort_pairs."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from gpgpu.workloads.sph import model as sph_model
 from gpgpu.workloads.sph.geometry import Plan, own_traffic, pack, param_values, plan, require_fits
 
 KERNELS = "sph/sph_warp.py"
-VARIANTS = ("brute-force", "grid-counting", "atomic-buckets")
+VARIANTS = ("brute-force", "grid-counting", "grid-radix", "atomic-buckets")
 
 
 def _kernels():
@@ -36,7 +37,8 @@ def params_struct(kernels, pl: Plan):
 
     values = param_values(pl.model, pl.capacity, pl.write_counts)
     prm = kernels.Params()
-    for name in ("n", "gx", "gy", "gz", "reach", "walls", "write_counts", "capacity"):
+    for name in ("n", "gx", "gy", "gz", "reach", "walls", "write_counts", "capacity", "morton", "mask_x", "mask_y",
+                 "mask_z"):
         setattr(prm, name, int(values[name]))
     for name in ("h", "h2", "c6", "cs", "cv", "k", "rho0", "dt", "inv_cell", "e"):
         setattr(prm, name, float(values[name]))
@@ -67,6 +69,9 @@ class Stepper:
             self.overflow = device.empty((1,), np.uint32)
         if pl.variant == "grid-counting":
             self.grid = uniform_grid.grid_buffers(device, pl.n, pl.model.cells)
+        if pl.variant == "grid-radix":
+            self.radix = RadixBuild(device, pl)
+        if pl.variant in ("grid-counting", "grid-radix"):
             self.sorted = self.state() if pl.reorder else None
         self._commands: dict[tuple[int, ...], list] = {}
         self.block_dim = device.effective_block_dim(pl.local_size)
@@ -103,9 +108,13 @@ class Stepper:
                     dev.launch(k.bin_atomic, dim, [pos, *buckets, self.overflow, prm], bd).launch,
                     dev.launch(k.density_buckets, dim, [pos, *buckets, self.xr, self.counts, prm], bd).launch,
                     dev.launch(k.force_buckets, dim, [self.xr, vel, *buckets, pos_out, vel_out, prm], bd).launch]
-        cells = dev.launch(k.grid_cells, dim, [pos, self.grid.cell_of, prm], bd)
-        commands = uniform_grid.build_sorted_grid(dev, dim, bd, cells.launch, self.grid)
-        order, start = self.grid.order, self.grid.cell_start
+        if pl.variant == "grid-radix":
+            commands = self.radix.commands(dev, k, pos, prm, bd)
+            order, start = self.radix.order, self.radix.cell_start
+        else:
+            cells = dev.launch(k.grid_cells, dim, [pos, self.grid.cell_of, prm], bd)
+            commands = uniform_grid.build_sorted_grid(dev, dim, bd, cells.launch, self.grid)
+            order, start = self.grid.order, self.grid.cell_start
         if pl.reorder:
             spos, svel = self.sorted
             commands.append(dev.launch(k.reorder, dim, [pos, vel, order, spos, svel, prm], bd).launch)
@@ -131,7 +140,34 @@ class Stepper:
         return out
 
     def grid_arrays(self) -> dict[str, np.ndarray]:
+        if self.pl.variant == "grid-radix":
+            return {"order": self.radix.order.numpy()[:self.pl.n].copy(),
+                    "cell_start": self.radix.cell_start.numpy().copy()}
         return uniform_grid.download(self.grid, self.pl.n)
+
+
+class RadixBuild:
+    """grid-radix's build in Warp: wp.utils.radix_sort_pairs (stable; CUB's radix sort on CUDA,
+    Warp's own on the CPU) of (cell id, index) pairs over the bits of the largest cell id, then
+    cell_start by a binary search per cell. order / cell_start mean what the counting sort's do."""
+
+    def __init__(self, device, pl: Plan):
+        n = max(pl.n, 1)
+        self.n, self.cells = pl.n, pl.model.cells
+        self.bits = max(1, (self.cells - 1).bit_length())
+        self.keys = device.empty((2 * n,), np.uint32)  # radix_sort_pairs wants room for 2 n
+        self.values = device.empty((2 * n,), np.uint32)
+        self.order = self.values[:n]
+        self.cell_start = device.empty((self.cells + 1,), np.uint32)
+
+    def commands(self, dev, k, pos, prm, block_dim: int) -> list:
+        import warp as wp
+
+        keys = dev.launch(k.radix_keys, self.n, [pos, self.keys, self.values, prm], block_dim)
+        starts = dev.launch(k.radix_cell_start, self.cells + 1, [self.keys, self.cell_start, self.n, self.cells],
+                            block_dim)
+        return [keys.launch, lambda: wp.utils.radix_sort_pairs(self.keys, self.values, self.n, 0, self.bits),
+                starts.launch]
 
 
 def make_stepper(device, pl: Plan, x: np.ndarray | None = None, loop_margin: int = 1) -> Stepper:
@@ -223,4 +259,4 @@ def setup_example(cell: Cell, device, inputs: dict) -> Launch:
 
 
 IMPLEMENTATIONS = {**{name: setup for name in VARIANTS}, "warp-example": setup_example}
-UNSUPPORTED = {"grid-radix": "grid-radix's radix-sort build is written in OpenCL C only (not yet in Warp)"}
+UNSUPPORTED: dict[str, str] = {}
