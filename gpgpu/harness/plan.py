@@ -58,12 +58,26 @@ def build(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]], w
         if not mine:
             continue
         if with_ceilings and info["backend"] in backends.KERNEL_BACKENDS:
-            mine = by_inputs(ceiling.cells_for(DeviceInfo.from_dict(info))) + mine
+            ceilings = ceiling.cells_for(DeviceInfo.from_dict(info), largest_working_set(mine))
+            mine = by_inputs(ceilings) + mine
         plan.cells[info["slug"]] = mine
     all_cells = [c for cells in plan.cells.values() for c in cells]
     ignored = {d["slug"]: d.get("ignored_axes", {}) for d in devices}
     plan.skips.update(planned_skips(all_cells, ignored))
     return plan
+
+
+def largest_working_set(cells: list[Cell]) -> int | None:
+    """The most bytes any of the cells keeps live (its compulsory traffic, as the readout judges
+    it); None where a cell's traffic cannot be computed (then every ceiling is planned)."""
+    most = 0
+    for c in cells:
+        try:
+            traffic = workloads.get(c.workload).traffic(c)
+        except Exception:  # noqa: BLE001 - a cell the plan cannot size: measure every roof
+            return None
+        most = max(most, traffic.bytes_read + traffic.bytes_written)
+    return most
 
 
 def by_inputs(cells: list[Cell]) -> list[Cell]:

@@ -146,12 +146,16 @@ def working_set_bytes(info: DeviceInfo) -> tuple[int, str]:
     return want, "4x last-level cache" if want > 256 * MIB else "256 MiB floor"
 
 
-def cells_for(info: DeviceInfo) -> list[Cell]:
+def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[Cell]:
     """The ceiling sweep of one device: the fixed working set over launch shapes, the bandwidth
-    curve below it, and the FMA shapes."""
+    curve below it, and the FMA shapes. A cell is judged against the curve's point at the largest
+    working set not above its own (readout.ceilings.roof_at), so where every cell of the run keeps
+    less than the fixed set live (`largest_working_set`, the quick run's case) the fixed set's
+    gigabytes, most of a cold quick run's ceiling time, would judge nothing and are left out."""
     nbytes, _ = working_set_bytes(info)
     cells = []
-    for ls, ipt, access, width in SHAPES[info.kind]:
+    fixed_shapes = SHAPES[info.kind] if largest_working_set is None or largest_working_set >= nbytes else []
+    for ls, ipt, access, width in fixed_shapes:
         for variant in ("read", "copy"):  # copy's working set is its two buffers
             n = nbytes // 4 // (2 if variant == "copy" else 1)
             cells.append(_stream_cell(info, variant, n, 1, ls, ipt, access, width))
