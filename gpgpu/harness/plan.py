@@ -64,7 +64,18 @@ def build(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]], w
     all_cells = [c for cells in plan.cells.values() for c in cells]
     ignored = {d["slug"]: d.get("ignored_axes", {}) for d in devices}
     plan.skips.update(planned_skips(all_cells, ignored))
+    plan.skips.update(invalid_combinations(all_cells))
     return plan
+
+
+def invalid_combinations(cells: list[Cell]) -> dict[str, str]:
+    """Cells whose axes cannot go together (Workload.invalid): cell key -> the reason."""
+    found = {}
+    for c in cells:
+        reason = workloads.get(c.workload).invalid(c)
+        if reason:
+            found[c.key()] = reason
+    return found
 
 
 def largest_working_set(cells: list[Cell]) -> int | None:

@@ -212,6 +212,12 @@ class Workload:
         """The cell's work in the workload's own unit (default none: GB/s or GFLOP/s say it)."""
         return None
 
+    def invalid(self, cell: Cell) -> str | None:
+        """Why a combination of the cell's axes cannot exist on any device (a register block that
+        does not divide its tile), or None. The plan skips such cells with the reason before any
+        runs: restrictions between swept axes live in the matrix, not in runtime failures."""
+        return None
+
     def pictures(self, verified: list[dict[str, Any]]) -> list[Picture]:
         """The report's pictures for a run whose verified cells had these params (default none)."""
         return []

@@ -1,0 +1,281 @@
+"""`gemm`: the core of a dense layer, out = act(X @ W^T + b), for any sizes M, N, K >= 1.
+
+Layout (row-major everywhere, the PyTorch `Linear` convention): X is (M, K) (M rows of a batch),
+W is (N, K) (one row of K weights per output feature), b is (N,), out is (M, N):
+
+    out[m, n] = act(sum_k X[m, k] W[n, k] + b[n])
+
+Both operands run along k contiguously, so every kernel reads rows of X and rows of W.
+
+Activations: none (the identity), relu = max(x, 0), and GELU in its tanh form (Hendrycks and
+Gimpel; the form BERT and GPT-2 use):
+
+    gelu(x) = 0.5 x (1 + tanh(sqrt(2 / pi) (x + 0.044715 x^3)))
+
+(it differs from the erf form by up to ~1e-3). Axis `epilogue`: `fused` adds the bias and applies
+the activation in the GEMM kernel's store; `separate` stores X @ W^T and a second elementwise pass
+reads it back, adds the bias, activates and stores again (the unfused layer: one more round trip of
+out through memory).
+
+Inputs (seeded NumPy, identical for every backend): data=normal draws X standard normal, W normal
+with variance 1/K (a layer's usual initialisation, so outputs stay O(1) and GELU is not a plain
+identity or zero) and b uniform in [-1, 1). data=integer draws X and W integers in [-3, 3] and b in
+[-8, 8]: every partial sum is an integer below 9 K + 8 < 2^24 (K < 2^20), exact in float32 in any
+order, so with activation none or relu the result must equal the reference bit for bit.
+
+Reference: NumPy float64 on the float32 inputs. Past M = CHECK_ALL rows the reference is drawn for
+CHECK_SAMPLE rows only (the first and last EDGE and a seeded draw of the rest) so a 4096^3 cell
+checks in seconds; every output is still checked finite (outputs are NaN-poisoned before a run).
+
+Tolerance. The pre-activation is a dot product of K + 1 terms (the bias as b[n] x 1). In float32
+(u = 2^-24), whatever the order of the additions (one chain, a tile's blocking, SIMD lanes, FMA
+contraction, a library's own blocking), Higham (3.5) bounds it by
+
+    |pre - pre_ref| <= gamma_{K+1} (|X| @ |W|^T + |b|),   gamma_n = n u / (1 - n u),
+
+elementwise. relu is 1-Lipschitz and exact, so it keeps that bound. GELU's slope is at most
+GELU_SLOPE = 1.13 (max |gelu'| = 1.1289 at x = 2.42), so the pre-activation's error grows by that
+much, and its own evaluation adds: the cubic and the scaling (GELU_ULPS u relative in the tanh
+argument t, whose error tanh passes on with slope <= 1), tanh's own error (TANH_ABS absolute: a
+floor generous enough for a GLSL or OpenCL tanh of a few ulp, or one computed from exp), and the
+final multiply-adds (4 u |out|):
+
+    |out - out_ref| <= 1.13 tol_pre + 0.5 |x| (GELU_ULPS u |t| + TANH_ABS) + 4 u |out_ref|.
+
+With data=integer and activation none/relu the bound is 0 (exact). The bound is worst case:
+measured errors of random data sit near sqrt(K) u, far inside it; a missing term, bias or a
+transposed operand is far outside it.
+
+Compulsory traffic: X, W and b read once, out written once, 4 (M K + N K + N + M N) bytes; work
+2 M N K flops for the product plus EPILOGUE_FLOPS per output (bias and activation), judged
+against the device's fma ceiling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gpgpu.workloads.axes import Axis
+from gpgpu.workloads.common import GROUP_SHAPES, group_axis
+from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
+
+U = 2.0**-24
+GELU_C = math.sqrt(2.0 / math.pi)
+GELU_CUBIC = 0.044715
+GELU_SLOPE = 1.13  # max |d gelu / dx| (1.1289 at x = 2.42)
+GELU_ULPS = 8  # rounding of the tanh argument c (x + 0.044715 x^3), relative, in units of u
+TANH_ABS = 2.0**-20  # absolute floor for the API's tanh (a few ulp of 1, or an exp-based tanh near 0)
+# flops per output beyond the product: the bias add, then the activation (max; cubic, scale, tanh,
+# add, two multiplies: tanh counted as one)
+EPILOGUE_FLOPS = {"none": 1, "relu": 2, "gelu": 10}
+CHECK_ALL = 512  # up to here every row is checked against the reference
+CHECK_SAMPLE = 256  # rows checked beyond it
+EDGE = 64  # of them, the first and last EDGE rows (the tail tiles)
+ACTIVATIONS = ("none", "relu", "gelu")
+
+# Work-group output tiles: TM rows of X x TN rows of W, TK columns of k staged per barrier.
+TILES = ("8x8x8", "16x16x8", "16x16x16", "32x32x8", "32x32x16", "32x32x32", "64x64x8", "64x64x16",
+         "64x64x32", "64x32x16", "32x64x16", "128x64x16", "64x128x16", "128x128x8", "128x128x16",
+         "16x64x16", "16x128x16", "32x128x16", "16x256x16", "32x256x16", "8x128x32", "16x128x32")
+# Outputs per work-item for 2-D register blocking: R rows (m) x C columns (n).
+BLOCKS = ("1x1", "1x4", "4x1", "2x2", "2x4", "4x2", "4x4", "4x8", "8x4", "8x8", "2x8", "8x2", "1x8", "1x16",
+         "2x16", "4x16", "8x16", "16x4", "16x8")
+
+AXES = [
+    Axis("m", "count", (1024,), minimum=1, maximum=2**15, help="rows of X (the batch)"),
+    Axis("n", "count", (1024,), minimum=1, maximum=2**15, help="rows of W (output features)"),
+    Axis("depth", "count", (1024,), minimum=1, maximum=2**15,
+         help="K: columns of X and W (input features), the depth of every dot product"),
+    Axis("activation", "str", ("none",), choices=ACTIVATIONS,
+         help="none, relu = max(x, 0), gelu = 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))"),
+    Axis("data", "str", ("normal",), choices=("normal", "integer"), role="data",
+         help="normal: X ~ N(0, 1), W ~ N(0, 1/K), b ~ U[-1, 1); integer: small integers (exact sums)"),
+    Axis("epilogue", "str", ("fused",), choices=("fused", "separate"), role="memory",
+         help="fused: bias and activation in the GEMM's store; separate: a second elementwise pass over out"),
+    group_axis("16x16", GROUP_SHAPES),
+    Axis("tile", "str", ("32x32x16",), choices=TILES, role="launch",
+         help="TMxTNxTK: the work-group's output tile (TM rows x TN columns) and the k-depth staged per barrier"),
+    Axis("items", "int", (4,), minimum=1, maximum=16, role="launch",
+         help="blocked-1d: outputs per work-item along m (a divisor of TM)"),
+    Axis("block", "str", ("4x4",), choices=BLOCKS, role="launch",
+         help="RxC: outputs per work-item, R rows (a divisor of TM) x C columns (a divisor of TN)"),
+    Axis("vector", "int", (4,), minimum=4, maximum=16, role="launch",
+         help="vec4: lanes of the vector type holding the block's C columns (4: float4; 8, 16: OpenCL's wider types)"),
+]
+
+EPILOGUE = ("epilogue",)
+TILED_2D = ("epilogue", "tile", "block")
+VARIANTS = [
+    Variant("naive", "one output per work-item, X and W rows straight from global memory (caches only)",
+            ("epilogue", "group")),
+    Variant("tiled-local", "Nugteren's kernel 2: the group stages a TMxTK slab of X and a TNxTK slab of W in "
+            "local memory per barrier, one output per work-item (a TNxTM work-group)",
+            ("epilogue", "tile"), traits=frozenset({"local"})),
+    Variant("blocked-1d", "tiled-local with `items` outputs per work-item along m: each staged W value is "
+            "used that many times from a register (1-D register blocking)",
+            ("epilogue", "tile", "items"), traits=frozenset({"local", "blocked"})),
+    Variant("blocked-2d", "tiled-local with an RxC block of outputs per work-item (2-D register blocking: "
+            "R + C local loads feed R x C multiply-adds)", TILED_2D, traits=frozenset({"local", "blocked"})),
+    Variant("vec4", "blocked-2d with vector loads: global slabs read as float4 along k, each work-item's C "
+            "contiguous columns read from local memory and accumulated as vectors of `vector` lanes",
+            (*TILED_2D, "vector"),
+            traits=frozenset({"local", "blocked", "vec4"})),
+    Variant("prefetch", "blocked-2d with double-buffered local tiles: the next slab is loaded while the "
+            "current one is multiplied, one barrier per slab", TILED_2D,
+            traits=frozenset({"local", "blocked", "double-buffer"})),
+    Variant("simt-naive", "Warp SIMT: one output per thread, rows from global memory", EPILOGUE),
+    Variant("simt-tiled", "Warp SIMT with an RxC register block of outputs per thread (Warp's SIMT code has "
+            "no addressable shared memory: the block is in registers only)", ("epilogue", "block"),
+            traits=frozenset({"blocked"})),
+    Variant("tile-api", "Warp's tile API: wp.tile_load slabs of X and W, wp.tile_matmul into a TMxTN "
+            "accumulator tile (cuBLASDx on CUDA), bias and activation by tile_map, wp.tile_store",
+            ("epilogue", "tile"), traits=frozenset({"tile-api"})),
+    Variant("library", "float32 GEMM of the library (NumPy: BLAS sgemm; jax.jit of jnp.dot at precision "
+            "HIGHEST; CuPy: cuBLAS with TF32 off), then bias and activation as the library fuses them",
+            baseline=True),
+]
+
+
+def parse_tile(text: str) -> tuple[int, int, int]:
+    tm, tn, tk = (int(v) for v in text.split("x"))
+    return tm, tn, tk
+
+
+def parse_work(text: str) -> tuple[int, int]:
+    r, c = (int(v) for v in text.split("x"))
+    return r, c
+
+
+def gelu(x: np.ndarray) -> np.ndarray:
+    return 0.5 * x * (1.0 + np.tanh(GELU_C * (x + GELU_CUBIC * x ** 3)))
+
+
+def activate(x: np.ndarray, activation: str) -> np.ndarray:
+    if activation == "relu":
+        return np.maximum(x, 0.0)
+    if activation == "gelu":
+        return gelu(x)
+    return x
+
+
+def gamma(n: int) -> float:
+    return n * U / (1.0 - n * U)
+
+
+def check_rows(m: int) -> np.ndarray:
+    """Rows the reference is drawn for: all up to CHECK_ALL, else the first and last EDGE and a
+    seeded draw of the rest (sorted, distinct)."""
+    if m <= CHECK_ALL:
+        return np.arange(m)
+    middle = np.random.default_rng(m).choice(np.arange(EDGE, m - EDGE), CHECK_SAMPLE - 2 * EDGE, replace=False)
+    return np.sort(np.concatenate([np.arange(EDGE), middle, np.arange(m - EDGE, m)]))
+
+
+def make_layer(m: int, n: int, k: int, data: str, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    if data == "integer":
+        x = rng.integers(-3, 4, (m, k)).astype(np.float32)
+        w = rng.integers(-3, 4, (n, k)).astype(np.float32)
+        b = rng.integers(-8, 9, n).astype(np.float32)
+    else:
+        x = rng.standard_normal((m, k), dtype=np.float32)
+        w = (rng.standard_normal((n, k), dtype=np.float32) / np.float32(math.sqrt(k))).astype(np.float32)
+        b = rng.uniform(-1.0, 1.0, n).astype(np.float32)
+    return {"x": x, "w": w, "b": b}
+
+
+def layer_reference(x: np.ndarray, w: np.ndarray, b: np.ndarray, rows: np.ndarray) -> dict[str, np.ndarray]:
+    """float64 pre-activation and the magnitudes |X| @ |W|^T + |b| of the given rows (the
+    activation is applied by the check: the inputs, and so the reference, are shared by cells
+    that differ in it)."""
+    x64 = x[rows].astype(np.float64)
+    w64 = w.astype(np.float64)
+    b64 = b.astype(np.float64)
+    pre = x64 @ w64.T + b64
+    magnitude = np.abs(x64) @ np.abs(w64).T + np.abs(b64)
+    return {"rows": rows, "pre": pre, "magnitude": magnitude}
+
+
+def tolerance(pre: np.ndarray, out: np.ndarray, magnitude: np.ndarray, k: int, activation: str,
+              exact: bool) -> np.ndarray:
+    """The elementwise bound of the module docstring."""
+    pre_tol = np.zeros_like(pre) if exact else gamma(k + 1) * magnitude
+    if activation != "gelu":
+        return pre_tol
+    x = np.abs(pre)
+    t = GELU_C * (x + GELU_CUBIC * x ** 3)
+    own = 0.5 * x * (GELU_ULPS * U * t + TANH_ABS) + 4 * U * np.abs(out)
+    return GELU_SLOPE * pre_tol + own
+
+
+def check_layer(got: np.ndarray, reference: dict, k: int, activation: str, exact: bool) -> Check:
+    rows = reference["rows"]
+    m, n = got.shape
+    if got.dtype != np.float32:
+        return Check(False, math.inf, math.inf, 0.0, f"stored as {got.dtype}, want float32")
+    if not np.all(np.isfinite(got)):
+        bad = np.argwhere(~np.isfinite(got))
+        r, c = bad[0]
+        return Check(False, math.inf, math.inf, 0.0,
+                     f"{len(bad)} non-finite outputs (NaN: never written), first out[{r}, {c}] = {got[r, c]}")
+    want = activate(reference["pre"], activation)
+    err = np.abs(got[rows].astype(np.float64) - want)
+    tol = tolerance(reference["pre"], want, reference["magnitude"], k, activation, exact)
+    over = err > tol
+    worst = np.unravel_index(int(np.argmax(err - tol)), err.shape) if err.size else (0, 0)
+    max_err = float(err.max(initial=0.0))
+    rel = float(np.sqrt((err ** 2).sum() / max(float((want ** 2).sum()), 1e-300)))
+    checked = "every row" if rows.size == m else f"{rows.size} of {m} rows"
+    kind = "exact (integer data)" if exact and activation != "gelu" else f"gamma_{k + 1} bound"
+    detail = (f"{checked} of {m}x{n} against the reference, {kind}; worst out[{rows[worst[0]]}, {worst[1]}]: "
+              f"error {err[worst]:.3g} against {tol[worst]:.3g}")
+    if over.any():
+        detail += f"; {int(over.sum())} outputs out of bound"
+    return Check(not over.any(), max_err, rel, float(tol[worst]) if tol.size else 0.0, detail)
+
+
+class Gemm(Workload):
+    def make_inputs(self, params: dict, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        return make_layer(params["m"], params["n"], params["depth"], params["data"], rng)
+
+    def reference(self, params: dict, inputs: dict) -> dict:
+        return layer_reference(inputs["x"], inputs["w"], inputs["b"], check_rows(params["m"]))
+
+    def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
+              context: dict | None = None) -> Check:
+        p = cell.p
+        got = np.asarray(outputs["out"])
+        want_shape = (p["m"], p["n"])
+        if got.shape != want_shape:
+            if got.size != p["m"] * p["n"]:
+                return Check(False, math.inf, math.inf, 0.0, f"shape {got.shape}, want {want_shape}")
+            got = got.reshape(want_shape)
+        return check_layer(got, reference, p["depth"], p["activation"], p["data"] == "integer")
+
+    def traffic(self, cell: Cell) -> Traffic:
+        """Compulsory: X, W and b read once, out written once; 2 M N K flops plus the epilogue's."""
+        return compulsory(cell.p)
+
+    def invalid(self, cell: Cell) -> str | None:
+        from gpgpu.workloads.gemm.geometry import invalid_launch  # geometry imports this package
+
+        return invalid_launch(cell.variant, cell.p)
+
+
+def compulsory(p: dict) -> Traffic:
+    m, n, k = p["m"], p["n"], p["depth"]
+    flops = 2 * m * n * k + EPILOGUE_FLOPS[p["activation"]] * m * n
+    return Traffic(bytes_read=4 * (m * k + n * k + n), bytes_written=4 * m * n, flops=flops, kind="fma")
+
+
+WORKLOAD = Gemm(
+    "gemm",
+    "dense layer core out = act(X @ W^T + b), float32, any M, N, K; fused or separate epilogue",
+    AXES,
+    problem_axes=("m", "n", "depth", "activation", "data"),
+    variants=VARIANTS,
+    input_axes=("m", "n", "depth", "data"),
+    readout=Readout(pivots=("tile", "block", "epilogue"), table_pivot="tile", contrast="epilogue"),
+    order=70,
+)

@@ -1,0 +1,106 @@
+"""gemm in NVIDIA Warp (kernels/gemm/gemm_warp.py), on the launch geometry every language shares.
+
+simt-naive and simt-tiled are SIMT kernels (wp.launch over outputs or register blocks); tile-api
+uses Warp's tile API (wp.launch_tiled). Warp runs a CPU kernel on one thread (effective block_dim
+1): there a tile-api block is one thread running the tile operations alone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gpgpu.backends import kernelsrc, occupancy
+from gpgpu.workloads.gemm.geometry import check_launch, own_traffic, plan
+from gpgpu.workloads.spec import Cell, Launch
+
+KERNELS = "gemm/gemm_warp.py"
+TILE_BLOCK_DIM = 128  # threads of a tile-api block on CUDA (Warp's GEMM benchmarks use 64 to 256)
+
+
+class Layer:
+    def __init__(self, cell: Cell, device, inputs: dict):
+        self.device, self.pl = device, plan(cell)
+        pl, kernels = self.pl, kernelsrc.warp_module(KERNELS)
+        self.x, self.w = (self.upload(inputs[name]) for name in ("x", "w"))
+        self.b = self.upload(inputs["b"].reshape(1, -1))
+        self.out = device.empty((pl.m, pl.n), np.float32)
+        self.out.fill_(float("nan"))  # poisoned: an output nobody writes fails the check
+        self.commands = [self.gemm_command(cell.variant, kernels)]
+        if not pl.fused:
+            epilogue = kernels.epilogue_kernel(pl.activation)
+            self.commands.append(device.launch(epilogue, [pl.m, pl.n], [self.b, self.out],
+                                               block_dim=device.effective_block_dim(256)))
+        device.synchronize()
+
+    def upload(self, host: np.ndarray):
+        array = self.device.empty(host.shape, np.float32)
+        self.device.fill(array, np.ascontiguousarray(host, np.float32))
+        return array
+
+    def gemm_command(self, variant: str, kernels):
+        pl, device = self.pl, self.device
+        args = [self.x, self.w, self.b, self.out]
+        if variant == "tile-api":
+            self.block_dim = device.effective_block_dim(TILE_BLOCK_DIM)
+            if device.info.kind != "cpu":
+                check_launch(pl, device.info.max_work_group_size, None, device.info.local_mem_bytes,
+                             "Warp's CUDA block limit")
+            kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk)
+            self.dim, self.api = [*reversed(pl.groups)], "wp.launch_tiled + tile_load / tile_matmul / tile_store"
+            return device.launch(kernel, self.dim, [*args, math.ceil(pl.k / pl.tk)], block_dim=self.block_dim,
+                                 tiled=True)
+        self.block_dim = device.effective_block_dim(256)
+        sizes = [pl.m, pl.n, pl.k]
+        if variant == "simt-naive":
+            kernel = kernels.naive_kernel(pl.activation, pl.fused)
+            self.dim, self.api = [pl.m, pl.n], "wp.launch (SIMT), one output per thread"
+        else:
+            kernel = kernels.blocked_kernel(pl.activation, pl.fused, pl.r, pl.c)
+            self.dim = [math.ceil(pl.m / pl.r), math.ceil(pl.n / pl.c)]
+            self.api = "wp.launch (SIMT), a register block per thread"
+        return device.launch(kernel, self.dim, [*args, *sizes], block_dim=self.block_dim)
+
+    def run(self) -> None:
+        for command in self.commands:
+            command.launch()
+
+    def read(self) -> np.ndarray:
+        return self.device.download(self.out, (self.pl.m, self.pl.n), np.float32)
+
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    layer = Layer(cell, device, inputs)
+    pl = layer.pl
+
+    def end_to_end() -> None:
+        for array, name in ((layer.x, "x"), (layer.w, "w"), (layer.b, "b")):
+            device.fill(array, inputs[name].reshape(array.shape))
+        layer.run()
+        layer.read()
+
+    shared = pl.local_bytes if cell.variant == "tile-api" else 0
+    shape = pl.launch_shape() if cell.variant == "tile-api" else {"block": f"{pl.r}x{pl.c}"}
+    return Launch(
+        run=layer.run,
+        outputs=lambda: {"out": layer.read()},
+        end_to_end=end_to_end,
+        own_traffic=own_traffic(pl),
+        occupancy=occupancy.describe(device.info, layer.block_dim, None, shared, block_dim=layer.block_dim,
+                                     shared_bytes_source="estimate"),
+        launch_shape={**shape, "dim": layer.dim, "block_dim": layer.block_dim, "api": layer.api,
+                      "epilogue": "fused" if pl.fused else "separate"},
+    )
+
+
+IMPLEMENTATIONS = {"simt-naive": setup, "simt-tiled": setup, "tile-api": setup}
+_LOCAL = "Warp's SIMT code has no addressable shared memory (a block shares loads only through the tile API: tile-api)"
+UNSUPPORTED = {
+    "tiled-local": _LOCAL,
+    "blocked-1d": _LOCAL + "; simt-tiled blocks in registers",
+    "blocked-2d": _LOCAL + "; simt-tiled blocks in registers",
+    "vec4": "Warp's arrays are read element by element (wp.vec4 loads need a vec4 array of k / 4 entries); "
+            "tile_load vectorises its own loads (tile-api)",
+    "prefetch": "Warp exposes no asynchronous copies or double-buffered shared tiles to SIMT code; "
+                "tile-api leaves the pipelining to tile_matmul",
+}

@@ -1,0 +1,187 @@
+// Dense layer core out = act(X @ W^T + b): the OpenCL twin of gemm.comp and gemm_warp.py, on the
+// launch geometry of gpgpu/workloads/gemm/geometry.py. Row-major: X (M, K), W (N, K), b (N), out (M, N).
+//
+// Defines: KERNEL_NAIVE (1: gemm_naive, 0: gemm_tiled), TM x TN (the work-group's output tile; naive:
+// its group shape), TK (k-depth of a staged slab), WR x WC (outputs per work-item), GX x GY (the
+// work-group: TN / WC along n, TM / WR along m), VEC4 (float4 global loads; local reads and
+// accumulators as vectors of VW lanes, VW dividing WC),
+// BUFFERS (2: double-buffered slabs, the next loaded while the current is multiplied), FUSED (1: bias
+// and activation in the store; 0: store X @ W^T, gemm_epilogue adds them in a second pass),
+// ACTIVATION (0 none, 1 relu, 2 gelu tanh form), GELU_C and GELU_CUBIC (float32 literals).
+// Work-item (tx, ty) owns rows m0 + ty WR + r and columns n0 + tx + c GX (VEC4: n0 + tx WC + c).
+//
+// No helper functions: PoCL 3.0 calls even inline helpers out of line, so the hot pieces are macros.
+
+#if ACTIVATION == 2
+#define ACTIVATE(v) (0.5f * (v) * (1.0f + tanh(GELU_C * ((v) + GELU_CUBIC * (v) * (v) * (v)))))
+#elif ACTIVATION == 1
+#define ACTIVATE(v) ((v) > 0.0f ? (v) : 0.0f)
+#else
+#define ACTIVATE(v) (v)
+#endif
+
+// bias and activation of one output (`pre` is a plain variable: ACTIVATE reads it several times)
+#define FINISH(m, n, sum)                          \
+    {                                              \
+        const float pre = (sum) + b[n];            \
+        out[(m) * N + (n)] = ACTIVATE(pre);        \
+    }
+
+#if FUSED
+#define STORE(m, n, sum) FINISH(m, n, sum)
+#else
+#define STORE(m, n, sum) out[(m) * N + (n)] = (sum);
+#endif
+
+// The separate epilogue: one output per work-item, read back, biased, activated, stored again.
+__kernel void gemm_epilogue(__global const float* b, __global float* out, const uint M, const uint N) {
+    const uint n = get_global_id(0), m = get_global_id(1);
+    if (n < N && m < M) FINISH(m, n, out[m * N + n])
+}
+
+#if KERNEL_NAIVE
+// naive: one output per work-item, its rows of X and W straight from global memory.
+__kernel __attribute__((reqd_work_group_size(TN, TM, 1)))
+void gemm_naive(__global const float* X, __global const float* W, __global const float* b, __global float* out,
+                const uint M, const uint N, const uint K) {
+    const uint n = get_global_id(0), m = get_global_id(1);
+    if (n >= N || m >= M) return;
+    __global const float* x = X + m * K;
+    __global const float* w = W + n * K;
+    float sum = 0.0f;
+    for (uint k = 0; k < K; ++k) sum += x[k] * w[k];
+    STORE(m, n, sum)
+}
+
+#else
+#define ITEMS (GX * GY)
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#if VEC4
+typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 / 16 (AVX-512 on a CPU)
+#define VLOAD CAT(vload, VW)
+#define VSTORE CAT(vstore, VW)
+#endif
+
+// Stage rows [row0, row0 + ROWS) x columns [k0, k0 + TK) of A (ld K) into slab[TK][ROWS],
+// transposed (k-major: the multiply reads a run of rows or columns at one k); zeros past the ends.
+#if VEC4
+#define LOAD_SLAB(slab, A, ROWS, row0, ROW_END, k0)                                              \
+    for (int i = lid; i < (ROWS) * (TK / 4); i += ITEMS) {                                       \
+        const int row = i / (TK / 4), col = (i % (TK / 4)) * 4;                                  \
+        const int g = (row0) + row, gk = (k0) + col;                                             \
+        float4 v = (float4)(0.0f);                                                               \
+        if (g < (ROW_END)) {                                                                     \
+            __global const float* src = (A) + g * K + gk;                                        \
+            if (gk + 3 < (int)K) v = vload4(0, src);                                             \
+            else {                                                                               \
+                if (gk < (int)K) v.x = src[0];                                                   \
+                if (gk + 1 < (int)K) v.y = src[1];                                               \
+                if (gk + 2 < (int)K) v.z = src[2];                                               \
+            }                                                                                    \
+        }                                                                                        \
+        slab[col][row] = v.x;                                                                    \
+        slab[col + 1][row] = v.y;                                                                \
+        slab[col + 2][row] = v.z;                                                                \
+        slab[col + 3][row] = v.w;                                                                \
+    }
+#else
+#define LOAD_SLAB(slab, A, ROWS, row0, ROW_END, k0)                                              \
+    for (int i = lid; i < (ROWS) * TK; i += ITEMS) {                                             \
+        const int row = i / TK, col = i % TK;                                                    \
+        const int g = (row0) + row, gk = (k0) + col;                                             \
+        slab[col][row] = (g < (ROW_END) && gk < (int)K) ? (A)[g * K + gk] : 0.0f;                \
+    }
+#endif
+
+#define LOAD(buf, k0)                                             \
+    {                                                             \
+        LOAD_SLAB(xs[buf], X, TM, m0, (int)M, k0)                 \
+        LOAD_SLAB(ws[buf], W, TN, n0, (int)N, k0)                 \
+    }
+
+// One slab's multiply-adds: WR values of X and WC of W per k feed WR x WC accumulators
+// (VEC4: the WC columns as WC / VW vectors of VW lanes).
+#if VEC4
+#define MULTIPLY(buf)                                                           \
+    for (int kk = 0; kk < TK; ++kk) {                                           \
+        float a[WR];                                                            \
+        vec_t w[WC / VW];                                                       \
+        _Pragma("unroll") for (int r = 0; r < WR; ++r) a[r] = xs[buf][kk][ty * WR + r];          \
+        _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) w[q] = VLOAD(0, &ws[buf][kk][tx * WC + VW * q]); \
+        _Pragma("unroll") for (int r = 0; r < WR; ++r)                                           \
+            _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) acc[r][q] += a[r] * w[q];        \
+    }
+#else
+#define MULTIPLY(buf)                                                           \
+    for (int kk = 0; kk < TK; ++kk) {                                           \
+        float a[WR], w[WC];                                                     \
+        _Pragma("unroll") for (int r = 0; r < WR; ++r) a[r] = xs[buf][kk][ty * WR + r];          \
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) w[c] = ws[buf][kk][tx + c * GX];          \
+        _Pragma("unroll") for (int r = 0; r < WR; ++r)                                           \
+            _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] += a[r] * w[c];             \
+    }
+#endif
+
+// tiled (tiled-local: WR = WC = 1; blocked-1d: WC = 1; blocked-2d, vec4, prefetch): the group
+// stages a TM x TK slab of X and a TN x TK slab of W per barrier and each work-item multiplies them
+// into its WR x WC outputs held in registers.
+__kernel __attribute__((reqd_work_group_size(GX, GY, 1)))
+void gemm_tiled(__global const float* X, __global const float* W, __global const float* b, __global float* out,
+                const uint M, const uint N, const uint K) {
+    __local float xs[BUFFERS][TK][TM];
+    __local float ws[BUFFERS][TK][TN];
+    const int tx = get_local_id(0), ty = get_local_id(1);
+    const int lid = ty * GX + tx;
+    const int m0 = get_group_id(1) * TM, n0 = get_group_id(0) * TN;
+    const int slabs = ((int)K + TK - 1) / TK;
+#if VEC4
+    vec_t acc[WR][WC / VW];
+    _Pragma("unroll") for (int r = 0; r < WR; ++r)
+        _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) acc[r][q] = (vec_t)(0.0f);
+#else
+    float acc[WR][WC];
+    _Pragma("unroll") for (int r = 0; r < WR; ++r)
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] = 0.0f;
+#endif
+
+#if BUFFERS == 2
+    // prefetch: slab s + 1 goes into the other buffer while slab s is multiplied; the barrier
+    // that ends step s also guarantees nobody still reads the buffer step s + 1 overwrites.
+    LOAD(0, 0)
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int s = 0; s < slabs; ++s) {
+        const int cur = s & 1;
+        if (s + 1 < slabs) LOAD(cur ^ 1, (s + 1) * TK)
+        MULTIPLY(cur)
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+#else
+    for (int s = 0; s < slabs; ++s) {
+        LOAD(0, s * TK)
+        barrier(CLK_LOCAL_MEM_FENCE);
+        MULTIPLY(0)
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+#endif
+
+    _Pragma("unroll") for (int r = 0; r < WR; ++r) {
+        const int m = m0 + ty * WR + r;
+        if (m >= (int)M) break;
+#if VEC4
+        _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) {
+            float lanes[VW];
+            VSTORE(acc[r][q], 0, lanes);
+            const int n = n0 + tx * WC + VW * q;
+            _Pragma("unroll") for (int j = 0; j < VW; ++j)
+                if (n + j < (int)N) STORE(m, n + j, lanes[j])
+        }
+#else
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) {
+            const int n = n0 + tx + c * GX;
+            if (n < (int)N) STORE(m, n, acc[r][c])
+        }
+#endif
+    }
+}
+#endif

@@ -1,0 +1,226 @@
+"""gemm: every variant on every device at sizes that are not whole tiles (1, 17, 33, 1000), each
+activation, fused and separate epilogues agreeing, integer data exact, llvmpipe's k-chunked
+dispatches bit-identical to one pass, the check rejecting wrong layers, and launch combinations
+that cannot exist rejected with their reason before anything is built."""
+
+from __future__ import annotations
+
+import secrets
+
+import numpy as np
+import pytest
+from conftest import open_all
+
+from gpgpu import backends
+from gpgpu.errors import Skip
+from gpgpu.harness.measure import MeasureConfig, measure
+from gpgpu.workloads import get
+from gpgpu.workloads.gemm import gamma, gelu, tolerance
+from gpgpu.workloads.gemm import geometry
+from gpgpu.workloads.spec import Cell
+
+GEMM = get("gemm")
+SEED = secrets.randbits(32)
+QUICK = MeasureConfig(warmup=0, min_samples=2, max_samples=2, budget_s=0.01, end_to_end_budget_s=0.0)
+SIZES = [(17, 33, 1000), (1, 1, 1), (33, 17, 7)]  # none a whole tile; K odd or below a slab
+# small launch shapes, so that 17 x 33 spans several work-groups and K several slabs
+SMALL = {"tile": "16x16x8", "block": "2x4", "items": 4, "group": "8x8", "vector": 4}
+
+
+def cell(slug: str, variant: str, **params) -> Cell:
+    given = {**SMALL, **params}
+    values = {a: given.get(a, GEMM.axes[a].default[0]) for a in GEMM.variant_axes(variant)}
+    return Cell("gemm", variant, slug, tuple(values.items()))
+
+
+def declared(slug: str) -> list[str]:
+    backend = slug.split(":")[0]
+    impl = GEMM.implementations(backend)
+    return [v for v in GEMM.backend_variants(backend) if impl and v in getattr(impl, "IMPLEMENTATIONS", {})]
+
+
+def gemm_slugs() -> list[str]:
+    """The devices whose backend has gemm implementations."""
+    return [s for s in open_all() if declared(s)]
+
+
+def cases():
+    for slug in gemm_slugs():
+        for variant in declared(slug):
+            yield pytest.param(slug, variant, id=f"{slug}-{variant}")
+
+
+def run_once(c: Cell, inputs: dict, device=None) -> np.ndarray:
+    device = device or open_all()[c.device]
+    launch = GEMM.setup_for(c.variant, c.backend)(c, device, inputs)
+    launch.run()
+    device.synchronize()
+    return launch.outputs()["out"]
+
+
+def draw(c: Cell) -> tuple[dict, dict]:
+    inputs = GEMM.make_inputs(c.p, np.random.default_rng(SEED))
+    return inputs, GEMM.reference(c.p, inputs)
+
+
+def blocked_variant(slug: str) -> str:
+    return "simt-tiled" if slug.startswith("warp:") else "library" if "library" in declared(slug) else "blocked-2d"
+
+
+# ---- every variant against the float64 reference ---------------------------------------------
+@pytest.mark.parametrize("slug, variant", cases())
+def test_every_variant_matches_float64_at_odd_sizes(slug, variant):
+    for m, n, k in SIZES:
+        c = cell(slug, variant, m=m, n=n, depth=k, activation="gelu" if k == 7 else "none")
+        inputs, ref = draw(c)
+        got = measure(c, GEMM, open_all()[slug], inputs, ref, QUICK)
+        assert got["status"] == "verified", f"seed {SEED} {c.key()}: {got['status']}: {got['reason']}"
+        assert got["check"]["ok"] and got["check_after"]["ok"]
+
+
+@pytest.mark.parametrize("slug", gemm_slugs())
+@pytest.mark.parametrize("activation", ["none", "relu", "gelu"])
+def test_each_activation_fused_and_separate_agree(slug, activation):
+    """The separate pass adds the bias and activates exactly as the fused store does: the two
+    agree to the check's bound (bit for bit where the API evaluates both alike), and both pass."""
+    variant = blocked_variant(slug)
+    outs = {}
+    for epilogue in ("fused", "separate"):
+        c = cell(slug, variant, m=17, n=33, depth=300, activation=activation, epilogue=epilogue)
+        inputs, ref = draw(c)
+        outs[epilogue] = run_once(c, inputs)
+        verdict = GEMM.check(c, inputs, ref, {"out": outs[epilogue]})
+        assert verdict.ok, f"seed {SEED} {c.key()}: {verdict.detail}"
+    bound = gamma(301) * 2 * np.abs(outs["fused"]).max()
+    assert np.abs(outs["fused"] - outs["separate"]).max() <= bound
+    if activation == "relu":
+        assert (outs["fused"] >= 0).all()
+
+
+@pytest.mark.parametrize("slug", gemm_slugs())
+def test_integer_data_is_exact(slug):
+    """Small integers: every partial sum is exact in float32, so none and relu match bit for bit."""
+    variant = blocked_variant(slug)
+    for activation in ("none", "relu"):
+        c = cell(slug, variant, m=17, n=33, depth=1000, data="integer", activation=activation)
+        inputs, ref = draw(c)
+        got = run_once(c, inputs).astype(np.float64)
+        want = ref["pre"] if activation == "none" else np.maximum(ref["pre"], 0)
+        assert np.array_equal(got, want), f"{c.key()}: max error {np.abs(got - want).max()}"
+
+
+def test_glsl_chunked_k_is_the_one_pass_bit_for_bit():
+    """Where loops are limited (llvmpipe) k is split over dispatches that carry float32 partial sums
+    in out: the same additions in the same order, so the same bits as one dispatch. The limit is
+    lowered so that K = 300 needs several chunks (one slab each, for the tiled kernels)."""
+    glsl = [s for s in open_all() if s.startswith("glsl:")]
+    if not glsl:
+        pytest.skip(f"glsl: {backends.availability('glsl') or 'no device'}")
+    device = open_all()[glsl[0]]
+    features, saved = device.info.features, device.info.features.get("loop_limit")
+    for variant in ("naive", "prefetch", "vec4"):
+        c = cell(glsl[0], variant, m=17, n=33, depth=300, activation="gelu")
+        inputs, ref = draw(c)
+        try:
+            features["loop_limit"] = None
+            whole = run_once(c, inputs, device)
+            features["loop_limit"] = 400
+            launch = GEMM.setup_for(c.variant, c.backend)(c, device, inputs)
+            assert launch.launch_shape["k_chunks"] > 1
+            launch.run()
+            device.synchronize()
+            chunked = launch.outputs()["out"]
+        finally:
+            features["loop_limit"] = saved
+        assert np.array_equal(whole.view(np.uint32), chunked.view(np.uint32)), variant
+        assert GEMM.check(c, inputs, ref, {"out": chunked}).ok
+
+
+# ---- the check can fail -----------------------------------------------------------------------
+def test_check_rejects_wrong_layers():
+    c = Cell("gemm", "library", "numpy:host", (("m", 40), ("n", 24), ("depth", 1000), ("activation", "gelu"),
+                                                ("data", "normal")))
+    inputs, ref = draw(c)
+    x, w, b = (inputs[name].astype(np.float64) for name in ("x", "w", "b"))
+    right = gelu(x @ w.T + b).astype(np.float32)
+    assert GEMM.check(c, inputs, ref, {"out": right}).ok
+    missing_term = gelu(x[:, 1:] @ w[:, 1:].T + b).astype(np.float32)  # one k dropped
+    no_bias = gelu(x @ w.T).astype(np.float32)
+    one_off = right.copy()
+    one_off[39, 23] += 1e-2  # a single output, above its worst-case bound (~1.4e-3 at K = 1000)
+    unwritten = right.copy()
+    unwritten[5, 5] = np.nan
+    wrong_activation = (x @ w.T + b).astype(np.float32)
+    for name, out in (("missing term", missing_term), ("no bias", no_bias), ("one output off", one_off),
+                      ("unwritten output", unwritten), ("no activation", wrong_activation),
+                      ("float64", right.astype(np.float64))):
+        verdict = GEMM.check(c, inputs, ref, {"out": out})
+        assert not verdict.ok, f"{name} passed: {verdict.detail}"
+    exact = Cell("gemm", "library", "numpy:host", (("m", 5), ("n", 3), ("depth", 50), ("activation", "relu"),
+                                                    ("data", "integer")))
+    inputs, ref = draw(exact)
+    want = np.maximum(ref["pre"], 0).astype(np.float32)
+    assert GEMM.check(exact, inputs, ref, {"out": want}).ok
+    want[0, 0] = np.nextafter(want[0, 0], np.float32(np.inf))  # one ulp: integer data is exact
+    assert not GEMM.check(exact, inputs, ref, {"out": want}).ok
+
+
+def test_tolerance_is_gamma_k_plus_one():
+    """none and relu: gamma_{K+1} (|X| @ |W|^T + |b|); gelu adds its own evaluation on top."""
+    pre, magnitude = np.array([[0.5, -2.0]]), np.array([[10.0, 20.0]])
+    plain = tolerance(pre, pre, magnitude, 1000, "none", exact=False)
+    assert np.allclose(plain, gamma(1001) * magnitude)
+    assert np.array_equal(tolerance(pre, pre, magnitude, 1000, "relu", exact=True), np.zeros_like(pre))
+    assert (tolerance(pre, gelu(pre), magnitude, 1000, "gelu", exact=False) > 1.13 * plain).all()
+
+
+# ---- launch combinations that cannot exist ----------------------------------------------------
+@pytest.mark.parametrize("variant, params, words", [
+    ("blocked-2d", {"tile": "8x128x32", "block": "16x4"}, "does not divide"),
+    ("blocked-2d", {"tile": "8x8x8", "block": "8x8"}, "single work-item"),
+    ("blocked-1d", {"tile": "16x16x8", "items": 3}, "items=3 does not divide"),
+    ("vec4", {"tile": "32x32x16", "block": "4x2", "vector": 4}, "multiple of vector=4"),
+    ("vec4", {"tile": "32x32x16", "block": "4x8", "vector": 16}, "multiple of vector=16"),
+    ("vec4", {"tile": "32x32x16", "block": "4x16", "vector": 5}, "vector=5"),
+])
+def test_invalid_launch_combinations_are_skipped_with_the_reason(variant, params, words):
+    c = cell("opencl:any", variant, m=64, n=64, depth=64, **params)
+    reason = geometry.invalid_launch(variant, c.p)
+    assert reason and words in reason
+    with pytest.raises(Skip, match=words.split("=")[0]):
+        geometry.plan(c)
+
+
+def test_valid_combinations_pass_and_device_limits_skip():
+    c = cell("opencl:any", "prefetch", m=64, n=64, depth=64, tile="128x128x16", block="8x8")
+    pl = geometry.plan(c)
+    assert (pl.gx, pl.gy, pl.local_size, pl.buffers) == (16, 16, 256, 2)
+    assert pl.local_bytes == 4 * 2 * 256 * 16
+    with pytest.raises(Skip, match="local memory"):
+        geometry.check_launch(pl, 1024, [1024, 1024], 16384, "limit")
+    with pytest.raises(Skip, match="exceeds"):
+        geometry.check_launch(pl, 128, [1024, 1024], None, "the device's max work-group size")
+
+
+def test_traffic_counts_flops_and_compulsory_bytes():
+    c = cell("opencl:any", "naive", m=17, n=33, depth=1000, activation="gelu")
+    t = GEMM.traffic(c)
+    assert t.kind == "fma"
+    assert t.flops == 2 * 17 * 33 * 1000 + 10 * 17 * 33
+    assert t.bytes == 4 * (17 * 1000 + 33 * 1000 + 33 + 17 * 33)
+
+
+def test_the_plan_skips_invalid_combinations_before_anything_runs(tmp_path):
+    """vec4 lanes that do not divide the register block's columns are a planned skip with the
+    reason: the matrix holds the restriction, no worker builds the kernel to find out."""
+    from gpgpu.harness import matrix as matrix_mod
+    from gpgpu.harness.plan import invalid_combinations
+
+    path = tmp_path / "m.toml"
+    path.write_text('[[gemm]]\nvariants = ["vec4"]\nm = ["17"]\nn = ["33"]\ndepth = ["100"]\n'
+                    'tile = ["16x16x8"]\nblock = ["2x4"]\nvector = [4, 16]\n')
+    cells = matrix_mod.expand_all(matrix_mod.load(path), ["opencl:pocl:cpu"], matrix_mod.Selection()).cells
+    skips = invalid_combinations(cells)
+    lanes = {c.p["vector"]: skips.get(c.key()) for c in cells}
+    assert lanes[4] is None
+    assert "must be a multiple of vector=16" in lanes[16]
