@@ -120,6 +120,18 @@ def build_parser() -> argparse.ArgumentParser:
                                "of the renderer's own")
     simulate.set_defaults(func=cmd_simulate)
 
+    interop = sub.add_parser("interop", help="measure the hand-offs between the APIs beside their staged copies")
+    interop.add_argument("--matrix", default=None, help="a matrix file or preset (default: built-in sweeps)")
+    interop.add_argument("--variant", action="append", default=[], help="only this path (repeatable)")
+    interop.add_argument("--backend", action="append", default=[], help="only this backend (repeatable)")
+    interop.add_argument("--device", action="append", default=[], help="only this device slug or prefix")
+    interop.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2", help="override an axis")
+    interop.add_argument("--db", default=None, help=f"results database (default {results.DEFAULT_DB})")
+    interop.add_argument("--seed", type=int, default=None)
+    interop.add_argument("--budget", type=float, default=None, help="timing budget per cell in seconds")
+    interop.add_argument("--timeout", type=float, default=None, help="per-cell timeout in seconds")
+    interop.set_defaults(func=cmd_interop)
+
     compare = sub.add_parser("compare", help="compare two runs cell by cell, noise-aware (for CI)")
     compare.add_argument("a", metavar="A", help="the baseline run: latest[:run|import|verify] | id | file.sqlite[#id]")
     compare.add_argument("b", metavar="B", nargs="?", default="latest",
@@ -299,6 +311,17 @@ def cmd_simulate(args, argv) -> int:
     from gpgpu.commands import simulate
 
     return simulate.main(args, argv, sys.stdout, sys.stderr)
+
+
+def cmd_interop(args, argv) -> int:
+    from gpgpu.commands import interop
+
+    args.db = default_db(args)
+    bar = ProgressBar(sys.stderr)
+    try:
+        return interop.main(args, argv, sys.stdout, bar.update)
+    finally:
+        bar.close()
 
 
 def cmd_compare(args, argv) -> int:
