@@ -120,6 +120,12 @@ def build_parser() -> argparse.ArgumentParser:
                                "of the renderer's own")
     simulate.set_defaults(func=cmd_simulate)
 
+    from gpgpu.commands import tune as tune_command  # argparse only; optuna is imported when it runs
+
+    tune = sub.add_parser("tune", help="search a variant's launch axes; print the shapes tied with the fastest")
+    tune_command.add_arguments(tune)
+    tune.set_defaults(func=cmd_tune)
+
     interop = sub.add_parser("interop", help="measure the hand-offs between the APIs beside their staged copies")
     interop.add_argument("--matrix", default=None, help="a matrix file or preset (default: built-in sweeps)")
     interop.add_argument("--variant", action="append", default=[], help="only this path (repeatable)")
@@ -311,6 +317,17 @@ def cmd_simulate(args, argv) -> int:
     from gpgpu.commands import simulate
 
     return simulate.main(args, argv, sys.stdout, sys.stderr)
+
+
+def cmd_tune(args, argv) -> int:
+    from gpgpu.commands import tune
+
+    args.db = default_db(args)
+    bar = ProgressBar(sys.stderr)
+    try:
+        return tune.main(args, argv, sys.stdout, bar.update)
+    finally:
+        bar.close()
 
 
 def cmd_interop(args, argv) -> int:

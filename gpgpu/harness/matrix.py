@@ -143,6 +143,7 @@ class Selection:
     backends: list[str] = field(default_factory=list)
     devices: list[str] = field(default_factory=list)
     overrides: dict[str, list[str]] = field(default_factory=dict)
+    fingerprints: dict[str, str] = field(default_factory=dict)  # slug -> fingerprint, for `tuned` values
 
     def as_dict(self) -> dict[str, Any]:
         return {"workloads": self.workloads, "variants": self.variants, "backends": self.backends,
@@ -174,7 +175,7 @@ class Selection:
             if not owners:
                 raise BadInput("axis", axis_name, all_axes)
             for spec in owners:
-                spec.axes[axis_name].parse_many(values)
+                parse_values(spec.axes[axis_name], values)
 
 
 def matches(pattern: str, slug: str) -> bool:
@@ -233,7 +234,9 @@ def _expand_sweep(spec, sweep: dict, device_slugs: list[str], selection: Selecti
                 continue
             if variant not in spec.backend_variants(backend):
                 continue
-            out.extend(Cell(spec.name, variant, slug, tuple(state.items())) for state in states)
+            out.extend(Cell(spec.name, variant, slug,
+                            tuple(resolve_tuned(spec, variant, slug, state, selection).items()))
+                       for state in states)
     return out
 
 
@@ -248,7 +251,7 @@ def _states(spec, variant: str, sweep: dict, overrides: dict[str, list[str]]) ->
         if raw is None:
             values.append(axis.default)
         else:
-            values.append(axis.parse_many(raw if isinstance(raw, list) else [raw]))
+            values.append(parse_values(axis, raw if isinstance(raw, list) else [raw]))
     return [dict(zip(names, combo)) for combo in itertools.product(*values)]
 
 
@@ -275,3 +278,27 @@ def planned_skips(cells: list[Cell], ignored_axes: dict[str, dict[str, str]]) ->
         else:
             kept.add(group)
     return skips
+
+
+# ---- `AXIS=tuned`: the shape `gpgpu tune` cached for the cell's device, code and problem --------
+TUNED = "tuned"
+TUNABLE_ROLES = ("launch", "memory")  # the roles gpgpu tune searches
+
+
+def parse_values(axis, raws) -> tuple:
+    """An axis's values; `tuned` (on a launch or memory axis) stays as it is until the expansion
+    knows the device (resolve_tuned)."""
+    if TUNED in raws and axis.role not in TUNABLE_ROLES:
+        raise GpgpuError(f"axis {axis.name}={TUNED}: only launch and memory axes are tuned; {axis.name} is a "
+                         f"{axis.role} axis")
+    return tuple(TUNED if raw == TUNED else axis.parse(raw) for raw in raws)
+
+
+def resolve_tuned(spec, variant: str, slug: str, state: dict, selection: Selection) -> dict:
+    """The state with each `tuned` value replaced from the tuned cache (a one-line error naming
+    what to tune when it holds nothing for this device, code and problem)."""
+    if TUNED not in state.values():
+        return state
+    from gpgpu.harness.tune import cache  # only a run that asks for a tuned shape reads the cache
+
+    return cache.resolve(spec, variant, slug, state, selection.fingerprints.get(slug))

@@ -47,6 +47,7 @@ def build(matrix: Matrix, selection: Selection, devices: list[dict[str, Any]], w
     """Expand the matrix once for these devices: cells per device (ceilings first, since every
     cell's fraction needs them; cells sharing inputs back to back) and every planned skip."""
     slugs = [d["slug"] for d in devices]
+    selection.fingerprints = {d["slug"]: d["fingerprint"] for d in devices if d.get("fingerprint")}  # `tuned`
     selection.validate(matrix, slugs)
     expansion = expand_all(matrix, slugs, selection)
     if not expansion.cells:

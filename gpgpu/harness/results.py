@@ -197,7 +197,7 @@ def cell_row(row: sqlite3.Row) -> dict[str, Any]:
     return cell
 
 
-RUN_KINDS = ("run", "import", "verify")  # what made a run: the gpgpu command that stored it
+RUN_KINDS = ("run", "import", "verify", "tune")  # what made a run: the gpgpu command that stored it
 RUN_FORM = "latest, latest:KIND (KIND: run, import or verify), a run id, or file.sqlite[#id]"
 
 
