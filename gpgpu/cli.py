@@ -126,6 +126,18 @@ def build_parser() -> argparse.ArgumentParser:
     tune_command.add_arguments(tune)
     tune.set_defaults(func=cmd_tune)
 
+    memory = sub.add_parser("memory", help="the memory-type study: memory spaces and the transfer matrix")
+    memory.add_argument("--matrix", default=None, help="a matrix file or preset (default: the memory preset)")
+    memory.add_argument("--show", default=None, metavar="RUN", help="print the tables of a stored run instead")
+    memory.add_argument("--variant", action="append", default=[], help="only this variant (repeatable)")
+    memory.add_argument("--backend", action="append", default=[], help="only this backend (repeatable)")
+    memory.add_argument("--device", action="append", default=[], help="only this device slug or prefix")
+    memory.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2", help="override an axis")
+    memory.add_argument("--no-ceilings", action="store_true", help="skip the ceilings (no %% of roof)")
+    memory.add_argument("--db", default=None, help=f"results database (default {results.DEFAULT_DB})")
+    memory.add_argument("--seed", type=int, default=None)
+    memory.set_defaults(func=cmd_memory)
+
     interop = sub.add_parser("interop", help="measure the hand-offs between the APIs beside their staged copies")
     interop.add_argument("--matrix", default=None, help="a matrix file or preset (default: built-in sweeps)")
     interop.add_argument("--variant", action="append", default=[], help="only this path (repeatable)")
@@ -326,6 +338,17 @@ def cmd_tune(args, argv) -> int:
     bar = ProgressBar(sys.stderr)
     try:
         return tune.main(args, argv, sys.stdout, bar.update)
+    finally:
+        bar.close()
+
+
+def cmd_memory(args, argv) -> int:
+    from gpgpu.commands import memory
+
+    args.db = default_db(args)
+    bar = ProgressBar(sys.stderr)
+    try:
+        return memory.main(args, argv, sys.stdout, bar.update)
     finally:
         bar.close()
 

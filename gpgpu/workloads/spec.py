@@ -110,6 +110,19 @@ class Picture:
     caption: str
 
 
+@dataclass
+class CurvePlot:
+    """A log-log line chart the report draws for a workload from a run's own cells (transfer:
+    bandwidth against size, a line per strategy and direction, the physical cap dashed)."""
+
+    title: str
+    x_label: str
+    y_label: str
+    lines: list[tuple[str, list[float], list[float]]]  # (label, xs, ys), xs ascending
+    caption: str
+    dashed: tuple[str, ...] = ()  # labels of reference lines (caps, roofs), drawn dashed in grey
+
+
 @dataclass(frozen=True)
 class Cell:
     """One point of the matrix."""
@@ -211,6 +224,10 @@ class Workload:
     def work(self, cell: Cell) -> Work | None:
         """The cell's work in the workload's own unit (default none: GB/s or GFLOP/s say it)."""
         return None
+
+    def curve_plots(self, run: dict[str, Any]) -> list[CurvePlot]:
+        """Charts of a stored run's cells of this workload for the report (default none)."""
+        return []
 
     def invalid(self, cell: Cell) -> str | None:
         """Why a combination of the cell's axes cannot exist on any device (a register block that

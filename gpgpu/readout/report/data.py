@@ -14,7 +14,7 @@ from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
 from gpgpu.readout import specs
 from gpgpu.readout.ceilings import cell_rate, ceiling_curves, device_ceilings, roof_at, with_fractions, working_set
 from gpgpu.workloads.common import HOST_MEMORY
-from gpgpu.workloads.spec import Picture
+from gpgpu.workloads.spec import CurvePlot, Picture
 
 MAX_SERIES = 6  # lines per occupancy panel: beyond that a plot stops being readable
 
@@ -442,6 +442,16 @@ def baseline_ratios(run: dict[str, Any], baseline: dict[str, Any]) -> tuple[list
 
 
 # ---- workload pictures ------------------------------------------------------------------------
+def curve_plots(run: dict[str, Any]) -> list[tuple[str, CurvePlot]]:
+    """(workload, chart) for each chart a workload draws from this run's cells."""
+    present = {c["workload"] for c in run["cells"]}
+    out: list[tuple[str, CurvePlot]] = []
+    for name in specs.workload_order(run):
+        if name in present and name in workloads.names():
+            out.extend((name, plot) for plot in workloads.get(name).curve_plots(run))
+    return out
+
+
 def pictures(run: dict[str, Any]) -> list[tuple[str, Picture]]:
     """(workload, picture) for each workload's pictures, given the params of its verified cells
     (drawn from the workload's reference, not from the run)."""

@@ -203,6 +203,24 @@ def _short(text: str, width: int = 60) -> str:
 
 
 # ---- workload pictures ------------------------------------------------------------------------
+def lines_png(plot) -> bytes:
+    """A workload's CurvePlot: log-log lines with markers; reference lines dashed in grey."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot(1, 1, 1)
+    for label, xs, ys in plot.lines:
+        if label in plot.dashed:
+            ax.plot(xs, ys, "--", color="grey", lw=1.0, label=label)
+        else:
+            ax.plot(xs, ys, "o-", ms=3, lw=1.1, label=label)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel(plot.x_label)
+    ax.set_ylabel(plot.y_label)
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=6, loc="best")
+    return _png(fig)
+
+
 def panels_png(panels: list[tuple[str, np.ndarray]]) -> bytes:
     """Greyscale images in [0, 1] side by side, each with its label."""
     fig = _figure(2.6 * len(panels), 2.9)

@@ -18,7 +18,8 @@ def build(run: dict[str, Any], baseline: dict[str, Any] | None = None) -> Docume
     names = _Names()
     doc = Document(f"gpgpu report: run {run['id']} ({run['status']})")
     doc.sections = [summary(run), rooflines(run, names), occupancy(run, names), backends(run, names),
-                    memory(run), correctness(run), accuracy(run), clocks(run), *workload_pictures(run, names)]
+                    memory(run), *workload_curves(run, names), correctness(run), accuracy(run), clocks(run),
+                    *workload_pictures(run, names)]
     if baseline is not None:
         doc.sections.append(baseline_section(run, baseline))
     doc.sections.append(timer_checks(run))
@@ -294,6 +295,12 @@ def clocks(run: dict[str, Any]) -> Section | None:
         ["device", "cell", "state", "SM MHz", "memory MHz", "power W", "temperature C", "mJ per launch", "throttled"],
         [[r.device, r.cell, r.state, r.sm_mhz, r.mem_mhz, r.power_w, r.temperature_c, num(r.energy_mj_per_launch),
           r.throttled] for r in rows], caption="NVML readings while timed", numeric=(7,)))
+
+
+def workload_curves(run: dict[str, Any], names: _Names) -> list[Section]:
+    """A section per chart a workload draws from the run's cells (transfer: its transfer curves)."""
+    return [Section(plot.title).add(Figure(names(workload, plot.title), plots.lines_png(plot), plot.caption))
+            for workload, plot in data.curve_plots(run)]
 
 
 def workload_pictures(run: dict[str, Any], names: _Names) -> list[Section]:

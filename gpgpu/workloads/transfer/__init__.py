@@ -137,6 +137,11 @@ class Transfer(Workload):
     def work(self, cell: Cell) -> Work:
         return Work(cell.p["bytes"], "bytes")
 
+    def curve_plots(self, run: dict) -> list:
+        from gpgpu.workloads.transfer.curves import curve_plots
+
+        return curve_plots(run)
+
     def invalid(self, cell: Cell) -> str | None:
         if cell.p["bytes"] % 4:
             return f"bytes={cell.p['bytes']} is not a whole number of 4-byte words"

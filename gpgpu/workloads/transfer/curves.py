@@ -106,3 +106,42 @@ def _add(device: dict[str, Any], cell: dict[str, Any], roof: list) -> None:
 def _lines(points: dict[tuple, list]) -> list[tuple[dict[str, Any], list]]:
     names = ("variant", "strategy", "direction", "blocking")
     return [(dict(zip(names, key)), values) for key, values in sorted(points.items(), key=lambda kv: str(kv[0]))]
+
+
+def curve_plots(run: dict[str, Any]) -> list:
+    """The report's transfer charts: per device and direction, payload GB/s against size, a line
+    per strategy (blocking transfers; the library's copies beside them), the cap dashed. A point
+    above its cap moved no data (zero-copy): it is left off the line, and the caption says so."""
+    from gpgpu.workloads.spec import CurvePlot
+
+    plots = []
+    for slug, device in sorted(transfer_curves(run).items()):
+        for direction in ("upload", "download"):
+            lines, caps, hidden = _direction_lines(device["lines"], direction)
+            if not lines:
+                continue
+            caption = (f"{slug}: payload bytes / median time; dashed: each size's cap ({caps[0][2]} at the "
+                       f"smallest)."
+                       + (f" Left off as no transfer (above the cap: zero-copy): {', '.join(hidden)}." if hidden
+                          else ""))
+            cap_line = ("cap", [b for b, _, _ in caps], [g for _, g, _ in caps])
+            plots.append(CurvePlot(f"Transfers: {direction} on {slug}", "bytes", "payload GB/s",
+                                   [*lines, cap_line], caption, dashed=("cap",)))
+    return plots
+
+
+def _direction_lines(lines: list[dict[str, Any]], direction: str) -> tuple[list, list, list[str]]:
+    """(lines as (label, xs, ys), caps as (bytes, gbps, source) by size, labels of zero-copy points)."""
+    out, caps, hidden = [], {}, []
+    for line in lines:
+        if line["direction"] not in (direction, None) or line["blocking"] == "no":
+            continue
+        label = f"{line['variant']}/{line['strategy']}" if line["variant"] != "bandwidth" else line["strategy"]
+        real = [p for p in line["points"] if not p["zero_copy"] and p["moves_data"]]
+        hidden += [f"{label} at {p['bytes']} B" for p in line["points"] if p["zero_copy"] or not p["moves_data"]]
+        for p in line["points"]:
+            if p["cap_gbps"]:
+                caps[p["bytes"]] = (p["bytes"], p["cap_gbps"], p["cap_source"])
+        if real:
+            out.append((label, [p["bytes"] for p in real], [p["payload_gbps"] for p in real]))
+    return out, [caps[b] for b in sorted(caps)], hidden
