@@ -31,6 +31,14 @@ def test_presets_load_and_expand(preset):
     assert len({c.key() for c in cells}) == len(cells)
 
 
+@pytest.mark.parametrize("preset", sorted(p.stem for p in matrix.PRESET_DIR.glob("*.toml")))
+def test_every_preset_expands_on_cpu_and_gpu_devices(preset):
+    """Every value of every preset is one its axis accepts (a typo fails here, not on the GPU box)."""
+    slugs = ["opencl:a:b", "glsl:c:d", "warp:cpu", "numpy:cpu", "jax:cpu", "opencl:nvidia:h100", "warp:cuda:0",
+             "cupy:cuda:0"]
+    assert matrix.expand(matrix.load(matrix.preset(preset)), slugs, matrix.Selection())
+
+
 def test_set_override_replaces_an_axis_everywhere():
     m = matrix.load(matrix.preset("quick"))
     sel = matrix.Selection(variants=["tree-local"], overrides={"n": ["2^10"], "local_size": ["96"]})

@@ -11,6 +11,14 @@
 // Work-item (tx, ty) owns rows m0 + ty WR + r and columns n0 + tx + c GX (VEC4: n0 + tx WC + c).
 //
 // No helper functions: PoCL 3.0 calls even inline helpers out of line, so the hot pieces are macros.
+//
+// Hooks for a file that includes this one (conv2d-layer, mlp), each defined before the include:
+// OUT_INDEX(m, n), where output (m, n) is stored (default row-major (M, N); a convolution stores
+// NCHW); X_AT(g, k), X[g, k] as an expression (default none: slabs read X as a matrix; defined,
+// X's slab is gathered element by element from it, the implicit GEMM's on-the-fly im2col).
+#ifndef OUT_INDEX
+#define OUT_INDEX(m, n) ((m) * N + (n))
+#endif
 
 #if ACTIVATION == 2
 #define ACTIVATE(v) (0.5f * (v) * (1.0f + tanh(GELU_C * ((v) + GELU_CUBIC * (v) * (v) * (v)))))
@@ -24,19 +32,19 @@
 #define FINISH(m, n, sum)                          \
     {                                              \
         const float pre = (sum) + b[n];            \
-        out[(m) * N + (n)] = ACTIVATE(pre);        \
+        out[OUT_INDEX(m, n)] = ACTIVATE(pre);      \
     }
 
 #if FUSED
 #define STORE(m, n, sum) FINISH(m, n, sum)
 #else
-#define STORE(m, n, sum) out[(m) * N + (n)] = (sum);
+#define STORE(m, n, sum) out[OUT_INDEX(m, n)] = (sum);
 #endif
 
 // The separate epilogue: one output per work-item, read back, biased, activated, stored again.
 __kernel void gemm_epilogue(__global const float* b, __global float* out, const uint M, const uint N) {
     const uint n = get_global_id(0), m = get_global_id(1);
-    if (n < N && m < M) FINISH(m, n, out[m * N + n])
+    if (n < N && m < M) FINISH(m, n, out[OUT_INDEX(m, n)])
 }
 
 #if KERNEL_NAIVE
@@ -94,9 +102,23 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
     }
 #endif
 
+// A gathered X slab: element loads through the includer's X_AT (zero past the ends, as above).
+#define GATHER_SLAB(slab, AT, ROWS, row0, ROW_END, k0)                                           \
+    for (int i = lid; i < (ROWS) * TK; i += ITEMS) {                                             \
+        const int row = i / TK, col = i % TK;                                                    \
+        const int g = (row0) + row, gk = (k0) + col;                                             \
+        slab[col][row] = (g < (ROW_END) && gk < (int)K) ? AT(g, gk) : 0.0f;                      \
+    }
+
+#ifdef X_AT
+#define LOAD_X(buf, k0) GATHER_SLAB(xs[buf], X_AT, TM, m0, (int)M, k0)
+#else
+#define LOAD_X(buf, k0) LOAD_SLAB(xs[buf], X, TM, m0, (int)M, k0)
+#endif
+
 #define LOAD(buf, k0)                                             \
     {                                                             \
-        LOAD_SLAB(xs[buf], X, TM, m0, (int)M, k0)                 \
+        LOAD_X(buf, k0)                                           \
         LOAD_SLAB(ws[buf], W, TN, n0, (int)N, k0)                 \
     }
 

@@ -1,0 +1,155 @@
+"""Host side of the gemm kernels (kernels/gemm/gemm.cl, gemm_core.comp) for workloads that include
+them as building blocks (conv2d-layer's im2col and implicit GEMMs, mlp's layers): the launch
+geometry of one call out = act(X @ W^T + b), X (M, K), W (N, K), in the kernels' own terms, and the
+defines that select it. It follows gpgpu/workloads/gemm/geometry.py, which a workload may not
+import: the kernels and this module are the contract.
+
+Ownership, as in gemm: work-group (gx_id, gy_id) computes out[m0 : m0 + TM, n0 : n0 + TN]; its
+work-items form a GX x GY grid (GX = TN / C, GY = TM / R), each owning an R x C register block
+(vec4: C contiguous columns held as vectors of `lanes`). naive: one output per work-item, a TN x TM
+work-group, nothing staged (tk = 0)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gpgpu.errors import Skip
+from gpgpu.workloads.common import require_local_size
+
+ACTIVATION_CODES = {"none": 0, "relu": 1}  # gemm's codes (2 is its GELU, which nothing here uses)
+VECTOR_WIDTHS = (4, 8, 16)
+FLOAT = 4
+
+
+def parse_tile(text: str) -> tuple[int, int, int]:
+    tm, tn, tk = (int(v) for v in text.split("x"))
+    return tm, tn, tk
+
+
+def parse_block(text: str) -> tuple[int, int]:
+    r, c = (int(v) for v in text.split("x"))
+    return r, c
+
+
+def invalid_tiles(tile: str, block: str, vector: int | None) -> str | None:
+    """Why a tile / register block / vector combination cannot be built (None: it can): the block
+    must divide the tile and leave at least two work-items, vectors must divide its columns and
+    whole float4s the slab depth."""
+    tm, tn, tk = parse_tile(tile)
+    r, c = parse_block(block)
+    if tm % r or tn % c:
+        return f"block={block} does not divide tile={tile} (R must divide TM, C divide TN)"
+    if (tm // r) * (tn // c) < 2:
+        return f"block={block} leaves tile={tile} a single work-item: nothing is shared"
+    if vector is not None:
+        if vector not in VECTOR_WIDTHS:
+            return f"vector={vector}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
+        if c % vector or tk % 4:
+            return (f"vector loads need C={c} of block={block} a multiple of vector={vector} "
+                    f"and TK={tk} of tile={tile} a multiple of 4")
+    return None
+
+
+@dataclass(frozen=True)
+class TilePlan:
+    m: int
+    n: int
+    k: int
+    activation: str
+    tm: int  # output tile of a work-group (naive: its group shape)
+    tn: int
+    tk: int  # k-depth of a staged slab (0: naive)
+    r: int = 1
+    c: int = 1
+    lanes: int = 1  # vec4: lanes of the vector type (1: scalar accumulators)
+
+    @property
+    def vec4(self) -> bool:
+        return self.lanes > 1
+
+    @property
+    def gx(self) -> int:
+        return self.tn // self.c
+
+    @property
+    def gy(self) -> int:
+        return self.tm // self.r
+
+    @property
+    def local_size(self) -> int:
+        return self.gx * self.gy
+
+    @property
+    def groups(self) -> tuple[int, int]:
+        """Work-groups along n and along m."""
+        return math.ceil(self.n / self.tn), math.ceil(self.m / self.tm)
+
+    @property
+    def global_size(self) -> tuple[int, int]:
+        gn, gm = self.groups
+        return gn * self.gx, gm * self.gy
+
+    @property
+    def local_bytes(self) -> int:
+        return FLOAT * (self.tm + self.tn) * self.tk
+
+    def shape(self) -> dict:
+        return {"tile": f"{self.tm}x{self.tn}x{self.tk}", "block": f"{self.r}x{self.c}", "vector": self.lanes,
+                "group": f"{self.gx}x{self.gy}", "groups": list(self.groups), "m": self.m, "n": self.n, "k": self.k}
+
+    def defines(self, suffix: str = "f") -> dict[str, object]:
+        """gemm.cl's / gemm_core.comp's defines for this call, the bias and activation fused."""
+        return {"KERNEL_NAIVE": int(self.tk == 0), "TM": self.tm, "TN": self.tn, "TK": max(self.tk, 1),
+                "WR": self.r, "WC": self.c, "GX": self.gx, "GY": self.gy, "VEC4": int(self.vec4),
+                "VW": max(self.lanes, 1), "BUFFERS": 1, "FUSED": 1, "ACTIVATION": ACTIVATION_CODES[self.activation],
+                "GELU_C": "0.0" + suffix, "GELU_CUBIC": "0.0" + suffix}
+
+    def check_launch(self, max_group: int | None, max_sizes: list[int] | None, local_limit: int | None,
+                     what: str) -> None:
+        """Skips a launch the device cannot take: the work-group's size and shape, its local slabs."""
+        require_local_size(self.local_size, max_group, what)
+        if max_sizes and (self.gx > max_sizes[0] or self.gy > max_sizes[1]):
+            raise Skip(f"a {self.gx}x{self.gy} work-group exceeds the per-dimension limits {max_sizes[:2]}")
+        if local_limit is not None and self.local_bytes > local_limit:
+            raise Skip(f"tile={self.tm}x{self.tn}x{self.tk} needs {self.local_bytes} bytes of local memory; "
+                       f"the device has {local_limit}")
+
+    def loop_iterations(self, k_length: int) -> int:
+        """Loop trips of one invocation summing `k_length` columns, counted as llvmpipe counts them
+        against its limit (every trip of every loop, nested loops together, none unrolled)."""
+        if self.tk == 0:
+            return k_length + 2
+        return math.ceil(k_length / self.tk) * self._slab_trips() + 2 + self.r * (self.c + 1)
+
+    def _slab_trips(self) -> int:
+        slab = lambda rows: math.ceil(rows * self.tk / self.local_size) + 1  # noqa: E731
+        per_k = 1 + (self.r + 1) + (self.c + 1) + self.r * (self.c + 1) + 1
+        return slab(self.tm) + slab(self.tn) + self.tk * per_k + 1
+
+    def k_chunks(self, loop_limit: int | None) -> list[tuple[int, int]]:
+        """Ranges of k each dispatch sums: all of k where loops are not limited; else whole slabs
+        whose loops stay within half the limit, partial sums carried between dispatches in out."""
+        if not loop_limit:
+            return [(0, self.k)]
+        budget = loop_limit // 2  # a margin: the count is the driver's as measured
+        if self.tk == 0:
+            longest = max(1, budget - 2)
+        else:
+            longest = self.tk * max(1, (budget - 2 - self.r * (self.c + 1)) // self._slab_trips())
+        return [(begin, min(begin + longest, self.k)) for begin in range(0, self.k, longest)]
+
+
+def tiled(m: int, n: int, k: int, activation: str, tile: str, block: str, lanes: int | None) -> TilePlan:
+    """The plan of a tiled call (lanes None: scalar accumulators, the blocked-2d kernel); an
+    impossible combination is a Skip with its reason."""
+    reason = invalid_tiles(tile, block, lanes)
+    if reason:
+        raise Skip(reason)
+    tm, tn, tk = parse_tile(tile)
+    r, c = parse_block(block)
+    return TilePlan(m, n, k, activation, tm, tn, tk, r, c, lanes or 1)
+
+
+def naive(m: int, n: int, k: int, activation: str, gx: int, gy: int) -> TilePlan:
+    return TilePlan(m, n, k, activation, tm=gy, tn=gx, tk=0)
