@@ -86,7 +86,8 @@ def main(args, argv: list[str], out: TextIO,
         run = results.load(results.parse_run_ref(args.show, args.db))
     else:
         run = measure(args, argv, on_progress)
-    out.write(tables.cells_table(run) + "\n\n" + summary(run) + "\n\n" + tables.summary_line(run) + "\n")
+    blocks = [tables.ceilings_table(run), tables.cells_table(run), summary(run), tables.summary_line(run)]
+    out.write("\n\n".join(b for b in blocks if b) + "\n")
     return 0 if all(c["status"] in ("verified", "skipped") for c in run["cells"]) else 1
 
 
