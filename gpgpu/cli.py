@@ -331,37 +331,33 @@ def cmd_simulate(args, argv) -> int:
     return simulate.main(args, argv, sys.stdout, sys.stderr)
 
 
-def cmd_tune(args, argv) -> int:
-    from gpgpu.commands import tune
-
+def with_progress(command, args, argv) -> int:
+    """Run a command module's main(args, argv, out, on_progress) with the progress bar and the
+    database GPGPU_DB names (the run-like subcommands: tune, memory, interop)."""
     args.db = default_db(args)
     bar = ProgressBar(sys.stderr)
     try:
-        return tune.main(args, argv, sys.stdout, bar.update)
+        return command.main(args, argv, sys.stdout, bar.update)
     finally:
         bar.close()
+
+
+def cmd_tune(args, argv) -> int:
+    from gpgpu.commands import tune
+
+    return with_progress(tune, args, argv)
 
 
 def cmd_memory(args, argv) -> int:
     from gpgpu.commands import memory
 
-    args.db = default_db(args)
-    bar = ProgressBar(sys.stderr)
-    try:
-        return memory.main(args, argv, sys.stdout, bar.update)
-    finally:
-        bar.close()
+    return with_progress(memory, args, argv)
 
 
 def cmd_interop(args, argv) -> int:
     from gpgpu.commands import interop
 
-    args.db = default_db(args)
-    bar = ProgressBar(sys.stderr)
-    try:
-        return interop.main(args, argv, sys.stdout, bar.update)
-    finally:
-        bar.close()
+    return with_progress(interop, args, argv)
 
 
 def cmd_compare(args, argv) -> int:
