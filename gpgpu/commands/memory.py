@@ -1,10 +1,11 @@
 """`gpgpu memory`: the memory-type study in one command. It measures the `memory` preset (the
-memspace workload's device memory spaces and the transfer workload's matrix of host strategies,
-with the ceilings they are judged against) as a normal run, or reads a stored one (`--show`), and
+memspace workload's device memory spaces, the transfer workload's matrix of host strategies and
+the occupancy sweeps of reduce, blur and nbody, with the ceilings they are judged against) as a
+normal run, or reads a stored one (`--show`), and
 prints, beside the usual cell table, the transfer matrix: payload GB/s per device, strategy and
 direction against size, each figure judged against its physical cap (a figure above the cap moved
 no data and reads "zero-copy"), then the overlap and unified-memory rows. The report of the same
-run draws the transfer curves (`gpgpu report`)."""
+run draws the transfer curves and the occupancy curves (`gpgpu report`)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,6 @@ from gpgpu.workloads.axes import parse_set_option
 from gpgpu.workloads.transfer.curves import transfer_curves
 
 PRESET = "memory"
-WORKLOADS = ["memspace", "transfer"]
 
 
 def size_label(nbytes: int) -> str:
@@ -93,7 +93,7 @@ def main(args, argv: list[str], out: TextIO,
 
 def measure(args, argv: list[str], on_progress) -> dict[str, Any]:
     matrix = matrix_mod.load(args.matrix or matrix_mod.preset(PRESET))
-    selection = matrix_mod.Selection(workloads=WORKLOADS, variants=args.variant, backends=args.backend,
+    selection = matrix_mod.Selection(variants=args.variant, backends=args.backend,
                                      devices=args.device, overrides=dict(parse_set_option(s) for s in args.set))
     measure_settings = dict(matrix.measure)
     timeout = measure_settings.pop("timeout_s", 120.0)
