@@ -74,6 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="measure the ceilings even where the cache (a week, per device and driver) has them")
     run.add_argument("--kernel-dir", default=None, help=argparse.SUPPRESS)  # tests: broken kernels
     run.add_argument("--json", action="store_true")
+    run.add_argument("--parallel", default="auto", choices=("auto", "none", "all"),
+                     help="devices on different hardware side by side (auto), one at a time (none), or all at once "
+                          "even on shared hardware (all: warned in the provenance)")
+    run.add_argument("--executor", default="local", choices=("local", "ray"), help="who measures the cells")
+    run.add_argument("--address", default=None, help="with --executor ray: the cluster (default: a Ray of this host)")
     run.set_defaults(func=cmd_run)
 
     show = sub.add_parser("show", help="print a stored run")
@@ -184,6 +189,22 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--db", default=None)
     export.set_defaults(func=cmd_export)
 
+    merge = sub.add_parser("merge", help="join results databases of several machines (each run kept whole)")
+    merge.add_argument("sources", nargs="+", metavar="DB")
+    merge.add_argument("--out", required=True, metavar="DB")
+    merge.set_defaults(func=cmd_merge)
+
+    machines = sub.add_parser("machines", help="one workload's best cell per machine and device, over a database")
+    machines.add_argument("database")
+    machines.add_argument("--workload", required=True)
+    machines.set_defaults(func=cmd_machines)
+
+    ray_node = sub.add_parser("ray-node", help="print (or run) the `ray start` line advertising this machine's devices")
+    ray_node.add_argument("--address", default=None, help="the head to join (default: start a head)")
+    ray_node.add_argument("--start", action="store_true", help="run it")
+    ray_node.add_argument("--json", action="store_true", help="print the resources only")
+    ray_node.set_defaults(func=cmd_ray_node)
+
     imp = sub.add_parser("import", help="load a pytest-benchmark JSON file as a new run")
     imp.add_argument("file", help="the file `pytest benchmarks/ --benchmark-json FILE` wrote")
     imp.add_argument("--db", default=None)
@@ -253,7 +274,8 @@ def cmd_run(args, argv) -> int:
     options = runner.RunOptions(database=db, seed=1234 if args.seed is None else args.seed, measure=measure,
                                 timeout_s=timeout,
                                 kernel_dir=args.kernel_dir, resume=resume, ceilings=not args.no_ceilings,
-                                fresh_ceilings=args.fresh_ceilings)
+                                fresh_ceilings=args.fresh_ceilings, executor=args.executor, parallel=args.parallel,
+                                address=args.address)
     if args.peers:
         from gpgpu.harness import peers
 
@@ -329,6 +351,24 @@ def cmd_simulate(args, argv) -> int:
     from gpgpu.commands import simulate
 
     return simulate.main(args, argv, sys.stdout, sys.stderr)
+
+
+def cmd_merge(args, argv) -> int:
+    from gpgpu.commands import merge
+
+    return merge.main_merge(args.sources, args.out, sys.stdout)
+
+
+def cmd_machines(args, argv) -> int:
+    from gpgpu.commands import merge
+
+    return merge.main_machines(args.database, args.workload, sys.stdout)
+
+
+def cmd_ray_node(args, argv) -> int:
+    from gpgpu.harness.executors import ray_node
+
+    return ray_node.main(args.address, args.start, args.json, sys.stdout)
 
 
 def with_progress(command, args, argv) -> int:

@@ -1,5 +1,6 @@
-"""Runs a matrix: one worker process per device, one device at a time, a per-cell timeout,
-a fresh worker after a crash or hang, every cell committed as it is measured."""
+"""Runs a matrix: one worker process per device (devices side by side where their executor allows:
+gpgpu/harness/executors), a per-cell timeout, a fresh worker after a crash or hang, every cell
+committed as it is measured."""
 
 from __future__ import annotations
 
@@ -55,6 +56,11 @@ class RunOptions:
     resume: int | None = None
     ceilings: bool = True
     fresh_ceilings: bool = False  # measure the ceilings even where the cache has them
+    # who measures (gpgpu/harness/executors): local or ray (at `address`, else a Ray of this host);
+    # parallel: auto (devices on different hardware side by side), none, or all
+    executor: str = "local"
+    parallel: str = "auto"
+    address: str | None = None
 
 
 @dataclass
@@ -133,7 +139,10 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
     """Measure the matrix into the database; returns the run id. Ctrl-C keeps what was measured.
     A resumed run replays its stored plan (cells already stored are not measured again) and, for
     a device it did not plan, expands its stored matrix and filters for that device."""
-    found = discover()
+    from gpgpu.harness import executors  # here, not at the top: the executors import this module
+
+    executor = executors.create(options)
+    found = executor.discover()
     devices = available_devices(found)
     for backend in selection.backends:  # asked for by name: say why it cannot run, not "no cells"
         reason = (found.get(backend) or {}).get("reason")
@@ -157,9 +166,9 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
         total = sum(len(c) for c in todo.values())
         status = "interrupted"
         try:
-            fingerprints = {d["slug"]: d["fingerprint"] for d in devices}
-            _measure_all(results, run_id, todo, planned.skips, options, total, on_progress, fingerprints)
-            status = "complete" if not _missing_devices(planned, devices) else "interrupted"
+            measured_all = _measure_all(results, run_id, todo, planned.skips, options, total, on_progress,
+                                        devices, executor)
+            status = "complete" if measured_all and not _missing_devices(planned, devices) else "interrupted"
         finally:
             try:
                 results.finish_run(run_id, status)
@@ -168,6 +177,7 @@ def run(matrix: Matrix, selection: Selection, options: RunOptions, argv: list[st
         return run_id
     finally:
         results.close()
+        executor.close()
 
 
 def _start_run(results: Results, options: RunOptions, matrix: Matrix, selection: Selection,
@@ -207,40 +217,12 @@ def _missing_devices(planned: plan_mod.Plan, devices: list[dict[str, Any]]) -> l
     return [slug for slug in planned.cells if slug not in present]
 
 
-def _measure_all(results, run_id, todo, skips, options, total, on_progress, fingerprints) -> None:
-    worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
-    done = 0
-    for slug, cells in todo.items():
-        if not cells:
-            continue
-        cached = {} if options.fresh_ceilings else _cached_ceilings(fingerprints.get(slug), cells)
-        measured_ceilings: dict[str, dict] = {}
-        worker = DeviceWorker(slug, worker_options)
-        try:
-            for cell in cells:
-                if cell.key() in skips:
-                    record = {"status": "skipped", "reason": skips[cell.key()]}
-                elif cell.key() in cached:
-                    record = cached[cell.key()]
-                else:
-                    record = _measure_cell(worker, cell, options.timeout_s)
-                    if cell.workload == workloads.CEILING:
-                        measured_ceilings[cell.key()] = record
-                spec = workloads.get(cell.workload)
-                traffic = spec.traffic(cell) if record.get("status") == "verified" else None
-                work = spec.work(cell) if traffic is not None else None
-                if work is not None:
-                    record = {**record, "work": {"count": work.count, "unit": work.unit}}
-                results.add_cell(run_id, cell, record, traffic)
-                done += 1
-                if on_progress:
-                    on_progress(Progress(done, total, cell, record))
-                if measured_ceilings and cell.workload != workloads.CEILING:
-                    _keep_ceilings(fingerprints.get(slug), measured_ceilings)
-                    measured_ceilings = {}
-        finally:
-            worker.stop()
-        _keep_ceilings(fingerprints.get(slug), measured_ceilings)
+def _measure_all(results, run_id, todo, skips, options, total, on_progress, devices, executor) -> bool:
+    """Hand the cells to the executor (gpgpu/harness/executors), every record stored as it comes
+    back; True when every cell of `todo` was measured."""
+    from gpgpu.harness.executors.sink import CellSink
+
+    return executor.measure(todo, skips, options, devices, CellSink(results, run_id, total, on_progress))
 
 
 def _cached_ceilings(fingerprint: str | None, cells: list[Cell]) -> dict[str, dict]:

@@ -1,0 +1,185 @@
+"""The Ray executor on a local cluster of this machine (a head that holds no device and worker
+nodes on this host, each advertising the CPU devices numpy:cpu and null:cpu): the same cells and
+verdicts as the local executor, records streamed into the head's database, and the cells of a
+killed node measured again on another node and stored once."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'gpgpu-bench[ray]')")
+
+from gpgpu import plugins  # noqa: E402
+from gpgpu.harness import matrix as matrix_mod  # noqa: E402
+from gpgpu.harness import runner  # noqa: E402
+from gpgpu.harness.executors.ray_resources import node_resources  # noqa: E402
+from gpgpu.harness.results import load, parse_run_ref  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+DEVICES = ("numpy:cpu", "null:cpu")
+FAULTS = """
+[[faults]]
+variants = ["ok", "wrong", "raise"]
+n = [100, 1000]
+"""
+SLOW = """
+[measure]
+budget_s = 0.01
+min_samples = 2
+max_samples = 2
+warmup = 0
+end_to_end_budget_s = 0.0
+
+[[faults]]
+variants = ["slow"]
+n = [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120]
+delay_ms = [400]
+"""
+# a node's death is noticed within about a second, not Ray's default of several
+FAST_HEALTH_CHECKS = {"health_check_initial_delay_ms": 0, "health_check_period_ms": 300,
+                      "health_check_failure_threshold": 3}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from ray.cluster_utils import Cluster
+
+    saved = {k: os.environ.get(k) for k in ("GPGPU_PLUGINS", "PYTHONPATH")}
+    os.environ["GPGPU_PLUGINS"] = "null_plugin"  # the nodes' workers inherit it, as their DeviceWorkers do
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(HERE), saved["PYTHONPATH"]]))
+    plugins.load()
+    found = runner.discover()
+    devices = [d for d in runner.available_devices(found) if d["slug"] in DEVICES]
+    assert sorted(d["slug"] for d in devices) == sorted(DEVICES)
+    resources = node_resources(devices)
+    try:
+        made = Cluster(initialize_head=True, head_node_args={
+            "num_cpus": 0, "_system_config": FAST_HEALTH_CHECKS})
+        nodes = [made.add_node(num_cpus=1, resources=resources) for _ in range(2)]
+        ray.init(address=made.address, log_to_driver=False, include_dashboard=False)
+        made.wait_for_nodes()
+    except Exception as exc:  # noqa: BLE001 - Ray's own reason is the skip's
+        pytest.skip(f"Ray cannot start a local cluster here: {type(exc).__name__}: {exc}")
+    made.resources, made.workers = resources, nodes
+    yield made
+    ray.shutdown()
+    made.shutdown()
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+def quick_plus_faults(tmp_path: Path) -> Path:
+    path = tmp_path / "quick-faults.toml"
+    path.write_text(matrix_mod.preset("quick").read_text() + FAULTS)
+    return path
+
+
+def run(matrix_path: Path, db: Path, executor: str, workloads: list[str], backends: list[str], **extra) -> dict:
+    matrix = matrix_mod.load(matrix_path)
+    selection = matrix_mod.Selection(workloads=workloads, backends=backends)
+    measure = dict(matrix.measure)
+    measure.pop("timeout_s", None)
+    options = runner.RunOptions(database=str(db), measure=measure, timeout_s=60, ceilings=False,
+                                executor=executor, **extra)
+    run_id = runner.run(matrix, selection, options, ["run", "--executor", executor])
+    return load(parse_run_ref(f"{db}#{run_id}"))
+
+
+def verdicts(run: dict) -> dict[str, str]:
+    return {c["key"]: c["status"] for c in run["cells"]}
+
+
+def test_ray_gives_the_local_cells_and_verdicts_streamed_from_its_nodes(cluster, tmp_path):
+    matrix = quick_plus_faults(tmp_path)
+    selection = (["reduce", "faults"], ["numpy", "null"])
+    local = run(matrix, tmp_path / "local.sqlite", "local", *selection)
+    remote = run(matrix, tmp_path / "ray.sqlite", "ray", *selection)
+    assert verdicts(remote) == verdicts(local)
+    assert remote["status"] == "complete" and len(remote["cells"]) == len(local["cells"]) >= 16
+    assert set(verdicts(remote).values()) == {"verified", "skipped", "failed"}
+    worker_ids = {n.node_id for n in cluster.workers}
+    measured = [c for c in remote["cells"] if "executor" in c["detail"]]
+    assert measured and all(c["detail"]["executor"]["node_id"] in worker_ids for c in measured)
+    assert all(c["detail"]["executor"]["attempt"] == 1 for c in measured)
+    # each device's record names the nodes that advertised it; the provenance says how it ran
+    assert {len(remote["devices"][s]["ray_nodes"]) for s in DEVICES} == {2}
+    assert remote["provenance"]["executions"][0]["executor"] == "ray"
+    assert local["provenance"]["executions"][0]["executor"] == "local"
+
+
+def test_a_killed_nodes_cells_are_measured_again_elsewhere_and_land_once(cluster, tmp_path):
+    doomed = cluster.add_node(num_cpus=1, resources=cluster.resources)
+    cluster.wait_for_nodes()
+    matrix, db = tmp_path / "slow.toml", tmp_path / "ray.sqlite"
+    matrix.write_text(SLOW)
+    killed_at: list[float] = []
+
+    def kill_once_it_measured_a_cell() -> None:
+        # the head hands a node its next cell as soon as one lands: killed 0.3 s later, it is
+        # mid-cell (a cell takes 3 launches of 0.4 s)
+        landed = f"SELECT count(*) FROM cells WHERE detail LIKE '%{doomed.node_id}%'"
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            time.sleep(0.05)
+            if db.exists() and _rows(db, landed)[0][0] >= 1:
+                time.sleep(0.3)  # its next cell has been handed out and started by now
+                kill_node(cluster, doomed)
+                killed_at.append(time.time())
+                return
+
+    killer = threading.Thread(target=kill_once_it_measured_a_cell, daemon=True)
+    killer.start()
+    done = run(matrix, db, "ray", ["faults"], ["null"])
+    killer.join(10)
+    assert killed_at, "the node was never killed"
+    keys = [c["key"] for c in done["cells"]]
+    assert len(keys) == len(set(keys)) == 12 and done["status"] == "complete"
+    assert {c["status"] for c in done["cells"]} == {"verified"}
+    retried = [c for c in done["cells"] if c["detail"]["executor"]["attempt"] > 1]
+    assert retried, "no cell was in flight on the killed node"
+    for cell in retried:
+        assert cell["detail"]["executor"]["node_id"] != doomed.node_id
+        assert cell["detail"]["executor"]["lost"]  # why its first attempt did not land
+
+
+def kill_node(cluster, node) -> None:
+    """A node lost at once: its worker processes (the raylet's descendants) and then the node.
+    Removing the node alone leaves a worker mid-task alive long enough to return its result."""
+    raylet = node.all_processes["raylet"][0].process.pid
+    for pid in _descendants(raylet):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    cluster.remove_node(node, allow_graceful=False)
+
+
+def _descendants(pid: int) -> list[int]:
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        children = parents.get(todo.pop(), [])
+        found += children
+        todo += children
+    return found
+
+
+def _rows(db: Path, sql: str) -> list[tuple]:
+    with sqlite3.connect(db) as con:
+        return con.execute(sql).fetchall()
