@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from gpgpu import workloads
 from gpgpu import backends
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -75,5 +74,8 @@ def test_verify_bad_input_is_one_line():
     result = gpgpu("verify", "--workload", "reduse")
     assert result.returncode == 2
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    valid = ", ".join(workloads.names())
+    # the workloads a fresh process knows (this one may hold a plugin's that another test registered)
+    valid = subprocess.run([sys.executable, "-c", "from gpgpu import workloads; print(', '.join(workloads.names()))"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    assert "reduce" in valid
     assert len(lines) == 1 and f"unknown workload 'reduse'; valid: {valid}" in lines[0], result.stderr
