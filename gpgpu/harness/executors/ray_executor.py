@@ -194,6 +194,14 @@ class _RayRun:
         self.in_flight: dict[Any, Flight] = {}
         self.abandoned: set[str] = set()
         self.worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
+        self.alive: list[dict] | None = None  # the live nodes, asked of Ray again only when they may have changed
+
+    def live_nodes(self) -> list[dict]:
+        """ray.nodes() is a round trip to the cluster's control store: asked once, then again
+        after a task was lost with its node or a wait timed out (a node may have come or gone)."""
+        if self.alive is None:
+            self.alive = [n for n in ray.nodes() if n.get("Alive")]
+        return self.alive
 
     def until_done(self) -> bool:
         while True:
@@ -204,6 +212,7 @@ class _RayRun:
             for ref in ready:
                 self._land(ref)
             if not ready:
+                self.alive = None
                 self._abandon_devices_without_nodes()
 
     def _window(self, slug: str, alive: list[dict]) -> int:
@@ -214,7 +223,7 @@ class _RayRun:
         return sum(1 for n in alive if advertises(n["Resources"], self.wanted[slug])) - mine
 
     def _submit_what_fits(self) -> None:
-        alive = [n for n in ray.nodes() if n.get("Alive")]
+        alive = self.live_nodes()
         for slug, waiting in self.queues.items():
             room = self._window(slug, alive)
             while waiting and room > 0:
@@ -241,6 +250,7 @@ class _RayRun:
         except ray.exceptions.RayTaskError as exc:  # the task itself raised: a bug, not a lost node
             record = {"status": "failed", "reason": f"the Ray task failed: {str(exc).splitlines()[0]}"[:400]}
         except ray.exceptions.RayError as exc:  # its worker or node was lost: run it again elsewhere
+            self.alive = None
             flight.lost.append(f"{type(exc).__name__}: {str(exc).splitlines()[0]}"[:300])
             if flight.attempt < MAX_ATTEMPTS:
                 flight.attempt += 1
@@ -268,7 +278,7 @@ class _RayRun:
     def _abandon_devices_without_nodes(self) -> None:
         """A device no live node advertises any more cannot finish here: its cells stay unmeasured
         (the run is interrupted; --resume finishes it once a node with the device is back)."""
-        alive = [n for n in ray.nodes() if n.get("Alive")]
+        alive = self.live_nodes()
         for slug, wanted in self.wanted.items():
             if slug in self.abandoned or any(advertises(n["Resources"], wanted) for n in alive):
                 continue
