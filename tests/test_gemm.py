@@ -1,5 +1,6 @@
 """gemm: every variant on every device at sizes that are not whole tiles (1, 17, 33, 1000), each
-activation, fused and separate epilogues agreeing, integer data exact, llvmpipe's k-chunked
+activation, fused and separate epilogues agreeing, integer data exact, half storage (float32 and
+exact with integer data), llvmpipe's k-chunked
 dispatches bit-identical to one pass, the check rejecting wrong layers, and launch combinations
 that cannot exist rejected with their reason before anything is built."""
 
@@ -107,6 +108,89 @@ def test_integer_data_is_exact(slug):
         got = run_once(c, inputs).astype(np.float64)
         want = ref["pre"] if activation == "none" else np.maximum(ref["pre"], 0)
         assert np.array_equal(got, want), f"{c.key()}: max error {np.abs(got - want).max()}"
+
+
+# ---- half storage ----------------------------------------------------------------------------
+@pytest.mark.parametrize("slug, variant", cases())
+def test_half_storage_matches_float64_on_every_variant(slug, variant):
+    """fp16 storage: X and W are halves in memory on every variant (K % 4 == 0 takes GLSL's packed
+    vec4 path, K odd the scalar one), checked against the reference of the same half values."""
+    for m, n, k in ((17, 33, 100), (33, 17, 7)):
+        c = cell(slug, variant, m=m, n=n, depth=k, activation="gelu" if k == 7 else "none", storage="fp16")
+        inputs, ref = draw(c)
+        assert inputs["x"].dtype == np.float16 and inputs["w"].dtype == np.float16
+        got = measure(c, GEMM, open_all()[slug], inputs, ref, QUICK)
+        assert got["status"] == "verified", f"seed {SEED} {c.key()}: {got['status']}: {got['reason']}"
+
+
+@pytest.mark.parametrize("slug", gemm_slugs())
+def test_half_storage_with_integer_data_is_exact(slug):
+    """Small integers are exact in half, their products and sums exact in float32: the half-storage
+    layer must equal the float64 reference bit for bit, which a kernel that read the packed halves
+    as floats (or dropped every other one) cannot."""
+    c = cell(slug, blocked_variant(slug), m=17, n=33, depth=1000, data="integer", activation="none",
+             storage="fp16")
+    inputs, ref = draw(c)
+    got = run_once(c, inputs).astype(np.float64)
+    assert np.array_equal(got, ref["pre"]), f"{c.key()}: max error {np.abs(got - ref['pre']).max()}"
+
+
+def test_half_storage_rounds_inputs_once_and_halves_their_traffic():
+    single = cell("opencl:any", "naive", m=17, n=33, depth=100)
+    half = cell("opencl:any", "naive", m=17, n=33, depth=100, storage="fp16")
+    a = GEMM.make_inputs(single.p, np.random.default_rng(1))
+    h = GEMM.make_inputs(half.p, np.random.default_rng(1))
+    assert np.array_equal(h["x"], a["x"].astype(np.float16)) and h["b"].dtype == np.float32
+    assert not np.array_equal(h["x"].astype(np.float32), a["x"])  # normal draws do round
+    assert GEMM.traffic(half).bytes == 2 * (17 * 100 + 33 * 100) + 4 * (33 + 17 * 33)
+    assert GEMM.traffic(single).bytes - GEMM.traffic(half).bytes == 2 * (17 * 100 + 33 * 100)
+
+
+# ---- TF32: its own cells and bound; the float32 check catches it inside the worst case ---------
+def tf32(a: np.ndarray) -> np.ndarray:
+    """float32 values with only TF32's 10 fraction bits kept (truncated, the coarser rounding)."""
+    bits = np.ascontiguousarray(a, np.float32).view(np.uint32) & np.uint32(0xFFFFE000)
+    return bits.view(np.float32).astype(np.float64)
+
+
+def tf32_layer(inputs: dict) -> np.ndarray:
+    return (tf32(inputs["x"]) @ tf32(inputs["w"]).T + inputs["b"]).astype(np.float32)
+
+
+@pytest.mark.parametrize("k", [16, 1000, 4096])
+def test_tf32_results_fail_the_float32_check_and_pass_their_own(k):
+    """A TF32 product passes math=tf32's bound; under math=fp32 it fails, at K = 16 by the bound
+    and at large K (where the worst-case bound is wider than TF32's error) by the statistical test."""
+    for math_mode, want_ok in (("tf32", True), ("fp32", False)):
+        c = Cell("gemm", "library", "numpy:host", (("m", 48), ("n", 32), ("depth", k), ("activation", "none"),
+                                                    ("data", "normal"), ("storage", "fp32"), ("math", math_mode)))
+        inputs, ref = draw(c)
+        verdict = GEMM.check(c, inputs, ref, {"out": tf32_layer(inputs)})
+        assert verdict.ok is want_ok, f"{math_mode} K={k}: {verdict.detail}"
+    if k == 4096:
+        assert "coarser than float32" in verdict.detail and "out of bound" not in verdict.detail
+
+
+def test_float32_results_pass_the_statistical_test_at_every_depth():
+    for k in (16, 1000, 4096):
+        c = Cell("gemm", "library", "numpy:host", (("m", 48), ("n", 32), ("depth", k), ("activation", "gelu"),
+                                                    ("data", "normal"), ("storage", "fp32"), ("math", "fp32")))
+        inputs, ref = draw(c)
+        x, w = inputs["x"], inputs["w"]
+        sequential = np.zeros((48, 32), np.float32)  # one float32 chain: the worst ordinary order
+        for j in range(k):
+            sequential += np.outer(x[:, j], w[:, j])
+        out = gelu((sequential + inputs["b"]).astype(np.float64)).astype(np.float32)
+        verdict = GEMM.check(c, inputs, ref, {"out": out})
+        assert verdict.ok, f"K={k}: {verdict.detail}"
+
+
+@pytest.mark.parametrize("slug", [s for s in gemm_slugs() if s.split(":")[0] in ("numpy", "jax")])
+def test_tf32_skips_on_a_cpu_with_the_reason(slug):
+    c = cell(slug, "library", m=17, n=33, depth=100, math="tf32")
+    inputs, ref = draw(c)
+    got = measure(c, GEMM, open_all()[slug], inputs, ref, QUICK)
+    assert got["status"] == "skipped" and "tf32" in got["reason"] and "CPU" in got["reason"], got["reason"]
 
 
 def test_glsl_chunked_k_is_the_one_pass_bit_for_bit():

@@ -7,7 +7,9 @@
 // accumulators as vectors of VW lanes, VW dividing WC),
 // BUFFERS (2: double-buffered slabs, the next loaded while the current is multiplied), FUSED (1: bias
 // and activation in the store; 0: store X @ W^T, gemm_epilogue adds them in a second pass),
-// ACTIVATION (0 none, 1 relu, 2 gelu tanh form), GELU_C and GELU_CUBIC (float32 literals).
+// ACTIVATION (0 none, 1 relu, 2 gelu tanh form), GELU_C and GELU_CUBIC (float32 literals),
+// HALF_STORAGE (1: X and W hold IEEE halves, converted to float on load; the slabs, the sums, b and
+// out stay float. vload_half is core OpenCL C: half pointers need no cl_khr_fp16).
 // Work-item (tx, ty) owns rows m0 + ty WR + r and columns n0 + tx + c GX (VEC4: n0 + tx WC + c).
 //
 // No helper functions: PoCL 3.0 calls even inline helpers out of line, so the hot pieces are macros.
@@ -18,6 +20,20 @@
 // X's slab is gathered element by element from it, the implicit GEMM's on-the-fly im2col).
 #ifndef OUT_INDEX
 #define OUT_INDEX(m, n) ((m) * N + (n))
+#endif
+
+// ELEM: how X and W are stored; LOAD1(A, i): element i of A as a float; LOAD4(p): 4 from p on.
+#ifndef HALF_STORAGE
+#define HALF_STORAGE 0
+#endif
+#if HALF_STORAGE
+#define ELEM half
+#define LOAD1(A, i) vload_half((i), (A))
+#define LOAD4(p) vload_half4(0, (p))
+#else
+#define ELEM float
+#define LOAD1(A, i) ((A)[i])
+#define LOAD4(p) vload4(0, (p))
 #endif
 
 #if ACTIVATION == 2
@@ -50,14 +66,14 @@ __kernel void gemm_epilogue(__global const float* b, __global float* out, const 
 #if KERNEL_NAIVE
 // naive: one output per work-item, its rows of X and W straight from global memory.
 __kernel __attribute__((reqd_work_group_size(TN, TM, 1)))
-void gemm_naive(__global const float* X, __global const float* W, __global const float* b, __global float* out,
+void gemm_naive(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
                 const uint M, const uint N, const uint K) {
     const uint n = get_global_id(0), m = get_global_id(1);
     if (n >= N || m >= M) return;
-    __global const float* x = X + m * K;
-    __global const float* w = W + n * K;
+    __global const ELEM* x = X + m * K;
+    __global const ELEM* w = W + n * K;
     float sum = 0.0f;
-    for (uint k = 0; k < K; ++k) sum += x[k] * w[k];
+    for (uint k = 0; k < K; ++k) sum += LOAD1(x, k) * LOAD1(w, k);
     STORE(m, n, sum)
 }
 
@@ -80,12 +96,12 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
         const int g = (row0) + row, gk = (k0) + col;                                             \
         float4 v = (float4)(0.0f);                                                               \
         if (g < (ROW_END)) {                                                                     \
-            __global const float* src = (A) + g * K + gk;                                        \
-            if (gk + 3 < (int)K) v = vload4(0, src);                                             \
+            __global const ELEM* src = (A) + g * K + gk;                                         \
+            if (gk + 3 < (int)K) v = LOAD4(src);                                                 \
             else {                                                                               \
-                if (gk < (int)K) v.x = src[0];                                                   \
-                if (gk + 1 < (int)K) v.y = src[1];                                               \
-                if (gk + 2 < (int)K) v.z = src[2];                                               \
+                if (gk < (int)K) v.x = LOAD1(src, 0);                                            \
+                if (gk + 1 < (int)K) v.y = LOAD1(src, 1);                                        \
+                if (gk + 2 < (int)K) v.z = LOAD1(src, 2);                                        \
             }                                                                                    \
         }                                                                                        \
         slab[col][row] = v.x;                                                                    \
@@ -98,7 +114,7 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
     for (int i = lid; i < (ROWS) * TK; i += ITEMS) {                                             \
         const int row = i / TK, col = i % TK;                                                    \
         const int g = (row0) + row, gk = (k0) + col;                                             \
-        slab[col][row] = (g < (ROW_END) && gk < (int)K) ? (A)[g * K + gk] : 0.0f;                \
+        slab[col][row] = (g < (ROW_END) && gk < (int)K) ? LOAD1(A, g * K + gk) : 0.0f;            \
     }
 #endif
 
@@ -149,7 +165,7 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
 // stages a TM x TK slab of X and a TN x TK slab of W per barrier and each work-item multiplies them
 // into its WR x WC outputs held in registers.
 __kernel __attribute__((reqd_work_group_size(GX, GY, 1)))
-void gemm_tiled(__global const float* X, __global const float* W, __global const float* b, __global float* out,
+void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
                 const uint M, const uint N, const uint K) {
     __local float xs[BUFFERS][TK][TM];
     __local float ws[BUFFERS][TK][TN];

@@ -17,23 +17,41 @@ uniform uint k_begin;
 uniform uint k_end;
 uniform uint chunk_flags;
 
-layout(std430, binding = 0) readonly buffer Xb { float X[]; };
-layout(std430, binding = 1) readonly buffer Wb { float W[]; };
+// HALF_STORAGE (1): X and W hold IEEE halves packed two to a uint (element i in word i / 2, low
+// half first), unpacked to float on load (unpackHalf2x16: core GLSL 4.2, no 16-bit storage
+// extension needed); X4 / W4 then hold 4 halves per uvec2. Slabs, sums, b and out stay float.
+#ifndef HALF_STORAGE
+#define HALF_STORAGE 0
+#endif
+#if HALF_STORAGE
+#define ELEM uint
+#define ELEM4 uvec2
+#define LOAD1(A, i) (unpackHalf2x16(A[(i) >> 1u])[(i) & 1u])
+#define LOAD4(A4, i4) vec4(unpackHalf2x16(A4[i4].x), unpackHalf2x16(A4[i4].y))
+#else
+#define ELEM float
+#define ELEM4 vec4
+#define LOAD1(A, i) (A[i])
+#define LOAD4(A4, i4) (A4[i4])
+#endif
+
+layout(std430, binding = 0) readonly buffer Xb { ELEM X[]; };
+layout(std430, binding = 1) readonly buffer Wb { ELEM W[]; };
 layout(std430, binding = 2) readonly buffer Bb { float b[]; };
 layout(std430, binding = 3) buffer Ob { float outv[]; };
 #if VEC4_GLOBAL
-layout(std430, binding = 4) readonly buffer X4b { vec4 X4[]; };
-layout(std430, binding = 5) readonly buffer W4b { vec4 W4[]; };
+layout(std430, binding = 4) readonly buffer X4b { ELEM4 X4[]; };
+layout(std430, binding = 5) readonly buffer W4b { ELEM4 W4[]; };
 #endif
 
 #ifndef OUT_INDEX
 #define OUT_INDEX(m, n) ((m) * N + (n))
 #endif
 #ifndef X_AT
-#define X_AT(row, k) X[(row) * K + (k)]
+#define X_AT(row, k) LOAD1(X, (row) * K + (k))
 #endif
 #ifndef W_AT
-#define W_AT(row, k) W[(row) * K + (k)]
+#define W_AT(row, k) LOAD1(W, (row) * K + (k))
 #endif
 
 float activate(float v) {
@@ -79,7 +97,7 @@ void main() {
     uint m = (group / groups_n) * uint(TM) + gl_LocalInvocationID.y;
     if (n >= N || m >= M) return;
     float sum = start_sum(m, n);
-    for (uint k = k_begin; k < k_end; ++k) sum += X[m * K + k] * W[n * K + k];
+    for (uint k = k_begin; k < k_end; ++k) sum += X_AT(m, k) * W_AT(n, k);
     store(m, n, sum);
 }
 
@@ -97,7 +115,7 @@ shared float ws[BUFFERS * TK * TN];
         uint g = min((row0) + row, (ROW_END) - 1u), gk = (k0) + col;  /* clamped row */   \
         vec4 v = vec4(0.0);                                                                \
         if ((row0) + row < (ROW_END)) {                                                    \
-            if (gk + 3u < k_end) v = A4[(g * K + gk) / 4u];                                \
+            if (gk + 3u < k_end) v = LOAD4(A4, (g * K + gk) / 4u);                         \
             else for (uint j = 0u; j < 4u; ++j)                                            \
                 if (gk + j < k_end) v[j] = AT(g, min(gk + j, K - 1u));                     \
         }                                                                                  \

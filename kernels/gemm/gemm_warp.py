@@ -2,8 +2,9 @@
 arrays X (M, K), W (N, K), out (M, N); b as a (1, N) array so a tile of it broadcasts over rows.
 
 Kernel factories (`functools.cache`d, one Warp module each via module="unique") capture what is
-swept as compile-time constants (the activation, the fused epilogue, the register block, the tile);
-the sizes are arguments.
+swept as compile-time constants (the activation, the fused epilogue, the register block, the tile,
+the storage of X and W: float32, or float16 arrays converted to float32 as they are read, the
+sums in float32); the sizes are arguments.
 
 - simt-naive: one output per thread, its rows of X and W from global memory.
 - simt-tiled: an R x C block of outputs per thread, accumulated in a register matrix: each X value
@@ -43,20 +44,21 @@ def act_gelu(v: float):
 
 
 ACTIVATIONS = {"none": act_none, "relu": act_relu, "gelu": act_gelu}
+STORAGE = {"fp32": wp.float32, "fp16": wp.float16}  # the element type of X and W
 
 
 @functools.cache
-def naive_kernel(activation: str, fused: bool):
-    act = ACTIVATIONS[activation]
+def naive_kernel(activation: str, fused: bool, storage: str = "fp32"):
+    act, elem = ACTIVATIONS[activation], STORAGE[storage]
 
     @wp.kernel(module="unique", enable_backward=False)
-    def gemm_naive(X: wp.array2d[float], W: wp.array2d[float], b: wp.array2d[float], out: wp.array2d[float],
+    def gemm_naive(X: wp.array2d[elem], W: wp.array2d[elem], b: wp.array2d[float], out: wp.array2d[float],
                    M: int, N: int, K: int):
         m, n = wp.tid()
         if m < M and n < N:
             s = float(0.0)
             for k in range(K):
-                s += X[m, k] * W[n, k]
+                s += wp.float32(X[m, k]) * wp.float32(W[n, k])
             if wp.static(fused):
                 out[m, n] = act(s + b[0, n])
             else:
@@ -66,14 +68,14 @@ def naive_kernel(activation: str, fused: bool):
 
 
 @functools.cache
-def blocked_kernel(activation: str, fused: bool, rows: int, cols: int):
+def blocked_kernel(activation: str, fused: bool, rows: int, cols: int, storage: str = "fp32"):
     """Thread (i, j) owns out[i R + r, j C + c]; rows and columns past the ends read row M - 1 or
     N - 1 (never stored), so the inner loop has no test."""
-    act = ACTIVATIONS[activation]
+    act, elem = ACTIVATIONS[activation], STORAGE[storage]
     Block = wp.types.matrix(shape=(rows, cols), dtype=wp.float32)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": max(16, rows, cols)})
-    def gemm_blocked(X: wp.array2d[float], W: wp.array2d[float], b: wp.array2d[float], out: wp.array2d[float],
+    def gemm_blocked(X: wp.array2d[elem], W: wp.array2d[elem], b: wp.array2d[float], out: wp.array2d[float],
                      M: int, N: int, K: int):
         i, j = wp.tid()
         m0 = i * rows
@@ -81,9 +83,9 @@ def blocked_kernel(activation: str, fused: bool, rows: int, cols: int):
         acc = Block()
         for k in range(K):
             for r in range(rows):
-                a = X[wp.min(m0 + r, M - 1), k]
+                a = wp.float32(X[wp.min(m0 + r, M - 1), k])
                 for c in range(cols):
-                    acc[r, c] = acc[r, c] + a * W[wp.min(n0 + c, N - 1), k]
+                    acc[r, c] = acc[r, c] + a * wp.float32(W[wp.min(n0 + c, N - 1), k])
         for r in range(rows):
             for c in range(cols):
                 m = m0 + r
@@ -98,18 +100,23 @@ def blocked_kernel(activation: str, fused: bool, rows: int, cols: int):
 
 
 @functools.cache
-def tile_kernel(activation: str, fused: bool, tm: int, tn: int, tk: int):
-    """launch_tiled over (ceil(M / TM), ceil(N / TN)) blocks; `slabs` = ceil(K / TK)."""
-    act = ACTIVATIONS[activation]
+def tile_kernel(activation: str, fused: bool, tm: int, tn: int, tk: int, storage: str = "fp32"):
+    """launch_tiled over (ceil(M / TM), ceil(N / TN)) blocks; `slabs` = ceil(K / TK). Half storage:
+    the slabs are loaded as float16 tiles and converted (tile_astype) before the float32 matmul."""
+    act, elem, half = ACTIVATIONS[activation], STORAGE[storage], storage == "fp16"
 
     @wp.kernel(module="unique", enable_backward=False)
-    def gemm_tile(X: wp.array2d[float], W: wp.array2d[float], b: wp.array2d[float], out: wp.array2d[float],
+    def gemm_tile(X: wp.array2d[elem], W: wp.array2d[elem], b: wp.array2d[float], out: wp.array2d[float],
                   slabs: int):
         i, j = wp.tid()
         acc = wp.tile_zeros(shape=(tm, tn), dtype=float)
         for s in range(slabs):
-            xs = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk), storage="shared")
-            ws = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk), storage="shared")
+            if wp.static(half):
+                xs = wp.tile_astype(wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk)), float)
+                ws = wp.tile_astype(wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk)), float)
+            else:
+                xs = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk), storage="shared")
+                ws = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk), storage="shared")
             wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
         if wp.static(fused):
             # wp.static: a function passed to tile_map as a plain closure is left out of the module's

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import parse_group, require_local_size
-from gpgpu.workloads.gemm import EPILOGUE_FLOPS, GELU_C, GELU_CUBIC, parse_tile, parse_work
+from gpgpu.workloads.gemm import EPILOGUE_FLOPS, GELU_C, GELU_CUBIC, STORAGE_BYTES, parse_tile, parse_work
 from gpgpu.workloads.spec import Cell, Traffic
 
 ACTIVATION_CODES = {"none": 0, "relu": 1, "gelu": 2}
@@ -42,6 +42,16 @@ class Plan:
     buffers: int  # local slabs per operand: 2 double-buffers (prefetch)
     vec4: bool
     lanes: int = 1  # vec4: lanes of the vector type holding a work-item's columns
+    storage: str = "fp32"  # how X and W are stored (fp16: half, converted on load; slabs stay float)
+
+    @property
+    def half(self) -> bool:
+        return self.storage == "fp16"
+
+    @property
+    def element(self) -> int:
+        """Bytes of one stored element of X and W."""
+        return STORAGE_BYTES[self.storage]
 
     @property
     def gx(self) -> int:
@@ -74,7 +84,8 @@ class Plan:
         return {"tile": f"{self.tm}x{self.tn}x{self.tk}", "block": f"{self.r}x{self.c}",
                 "group": f"{self.gx}x{self.gy}", "vector": self.lanes, "groups": list(self.groups),
                 "local_size": self.local_size, "local_bytes": self.local_bytes,
-                "epilogue": "fused" if self.fused else "separate", "flops": compulsory_flops(self)}
+                "epilogue": "fused" if self.fused else "separate", "storage": self.storage,
+                "flops": compulsory_flops(self)}
 
 
 def compulsory_flops(pl: Plan) -> int:
@@ -121,7 +132,8 @@ def plan(cell: Cell) -> Plan:
     if max(m * k, n * k, m * n) > LARGEST_INDEX:
         raise Skip(f"{m}x{n}x{k}: a matrix of more than 2^31 elements overflows the kernels' 32-bit indices")
     fused = p.get("epilogue", "fused") == "fused"
-    common = dict(variant=variant, m=m, n=n, k=k, activation=p["activation"], fused=fused)
+    common = dict(variant=variant, m=m, n=n, k=k, activation=p["activation"], fused=fused,
+                  storage=p.get("storage", "fp32"))
     if variant in ("naive", "simt-naive"):
         gx, gy = parse_group(p["group"]) if "group" in p else (1, 1)
         return Plan(**common, tm=gy, tn=gx, tk=0, r=1, c=1, buffers=1, vec4=False)
@@ -144,9 +156,10 @@ def own_traffic(pl: Plan) -> Traffic:
     """Global bytes the variant moves: every output reads a row of X and of W (naive: 2 K floats per
     output, from the caches mostly); a tiled work-group reads its TM rows of X and TN rows of W once,
     so X is read once per column of tiles and W once per row of them; a register block of R x C
-    outputs reads R rows and C rows. A separate epilogue reads out back and writes it again."""
+    outputs reads R rows and C rows (X and W at their storage's element size). A separate epilogue
+    reads out back and writes it again."""
     gx, gy = pl.groups
-    read = FLOAT * (pl.m * pl.k * gx + pl.n * pl.k * gy + pl.n)
+    read = pl.element * (pl.m * pl.k * gx + pl.n * pl.k * gy) + FLOAT * pl.n
     written = FLOAT * pl.m * pl.n
     if not pl.fused:
         read += FLOAT * (pl.m * pl.n + pl.n)
@@ -174,7 +187,7 @@ def float_literal(value: float, suffix: str = "f") -> str:
 def defines(pl: Plan, suffix: str = "f") -> dict[str, object]:
     return {"KERNEL_NAIVE": int(pl.tk == 0), "TM": pl.tm, "TN": pl.tn, "TK": max(pl.tk, 1), "WR": pl.r, "WC": pl.c,
             "GX": pl.gx, "GY": pl.gy, "VEC4": int(pl.vec4), "VW": pl.lanes, "BUFFERS": pl.buffers,
-            "FUSED": int(pl.fused),
+            "FUSED": int(pl.fused), "HALF_STORAGE": int(pl.half),
             "ACTIVATION": ACTIVATION_CODES[pl.activation], "GELU_C": float_literal(GELU_C, suffix),
             "GELU_CUBIC": float_literal(GELU_CUBIC, suffix)}
 

@@ -4,7 +4,9 @@ Mesa's llvmpipe ends every shader loop after 65535 trips (nested loops counted t
 there k is split into chunks (geometry.k_chunks), each one dispatch, the partial sums carried
 between them in out (float32: the same additions in the same order as one pass), the last chunk
 finishing the outputs. GLSL has no vector wider than vec4 and no unaligned vector load: vec4 reads
-X and W as vec4 only where K % 4 == 0 (every row then starts on a vec4), else as floats."""
+X and W as vec4 only where K % 4 == 0 (every row then starts on a vec4), else as floats. Half
+storage packs two halves to a uint32 word (GLSL 4.3 has no 16-bit buffer type without an
+extension); the shader unpacks them."""
 
 from __future__ import annotations
 
@@ -18,6 +20,17 @@ from gpgpu.workloads.spec import Cell, Launch
 KERNEL_FILE = "gemm/gemm.comp"
 ACCUMULATE, LAST = 1, 2  # chunk_flags
 EPILOGUE_GROUP = (64, 1)
+
+
+def stored(host: np.ndarray) -> np.ndarray:
+    """An input as its buffer holds it: float32 as it is; float16 packed two halves to a uint32
+    word (the shader's unpackHalf2x16), padded with a zero half to whole words."""
+    flat = np.ascontiguousarray(host).reshape(-1)
+    if flat.dtype == np.float32:
+        return flat
+    words = np.zeros(2 * -(-flat.size // 2), np.float16)
+    words[:flat.size] = flat
+    return words.view(np.uint32)
 
 
 class Layer:
@@ -43,9 +56,11 @@ class Layer:
             self.epilogue = device.build(KERNEL_FILE, {**flags, "KERNEL_NAIVE": 0, "KERNEL_EPILOGUE": 1,
                                                        "GX": gx, "GY": gy}, 0)
             self.epilogue_groups = (-(-pl.n // gx), -(-pl.m // gy))
-        for name, size in (("x", pl.m * pl.k), ("w", pl.n * pl.k), ("out", pl.m * pl.n)):
-            device.check_storage(4 * size, f"{name}, a buffer")
-        self.x, self.w, self.b = (device.empty(inputs[name].shape, np.float32) for name in ("x", "w", "b"))
+        for name, nbytes in (("x", pl.element * pl.m * pl.k), ("w", pl.element * pl.n * pl.k),
+                             ("out", 4 * pl.m * pl.n)):
+            device.check_storage(nbytes, f"{name}, a buffer")
+        self.x, self.w, self.b = (device.empty(stored(inputs[name]).shape, np.uint32 if name != "b" else np.float32)
+                                  for name in ("x", "w", "b"))
         self.upload(inputs)
         self.out = device.empty((pl.m, pl.n), np.float32)
         device.fill(self.out, np.nan, pl.m * pl.n)  # poisoned: an output nobody writes fails the check
@@ -54,7 +69,7 @@ class Layer:
     def upload(self, inputs: dict) -> None:
         self.device.barrier()
         for buffer, name in ((self.x, "x"), (self.w, "w"), (self.b, "b")):
-            buffer.write(np.ascontiguousarray(inputs[name], np.float32))
+            buffer.write(stored(inputs[name]))
 
     def run(self) -> None:
         pl, last = self.pl, len(self.chunks) - 1

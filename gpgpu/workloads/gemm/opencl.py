@@ -33,15 +33,15 @@ class Layer:
         if self.report["max_work_group_size"] < pl.local_size:
             raise Skip(f"a {pl.gx}x{pl.gy} work-group exceeds this kernel's limit "
                        f"({self.report['max_work_group_size']})")
-        self.x, self.w, self.b = (self.upload(inputs[name]) for name in ("x", "w", "b"))
+        self.x, self.w, self.b = (self.upload(inputs[name]) for name in ("x", "w", "b"))  # as stored
         self.out = device.empty((pl.m, pl.n), np.float32)
         device.fill(self.out, np.nan, pl.m * pl.n)  # poisoned: an output nobody writes fails the check
         device.synchronize()
 
     def upload(self, host: np.ndarray):
-        buffer = self.device.empty(host.shape, np.float32)
-        self.device.cl.enqueue_copy(self.device.queue, buffer, np.ascontiguousarray(host, np.float32),
-                                    is_blocking=True)
+        """A device copy of an input in its own dtype (float32, or float16 for half storage)."""
+        buffer = self.device.empty(host.shape, host.dtype)
+        self.device.cl.enqueue_copy(self.device.queue, buffer, np.ascontiguousarray(host), is_blocking=True)
         return buffer
 
     def run(self):

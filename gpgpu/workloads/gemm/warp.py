@@ -34,8 +34,9 @@ class Layer:
         device.synchronize()
 
     def upload(self, host: np.ndarray):
-        array = self.device.empty(host.shape, np.float32)
-        self.device.fill(array, np.ascontiguousarray(host, np.float32))
+        """A device copy of an input in its own dtype (float32, or float16 for half storage)."""
+        array = self.device.empty(host.shape, host.dtype)
+        self.device.fill(array, np.ascontiguousarray(host))
         return array
 
     def gemm_command(self, variant: str, kernels):
@@ -46,17 +47,17 @@ class Layer:
             if device.info.kind != "cpu":
                 check_launch(pl, device.info.max_work_group_size, None, device.info.local_mem_bytes,
                              "Warp's CUDA block limit")
-            kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk)
+            kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk, pl.storage)
             self.dim, self.api = [*reversed(pl.groups)], "wp.launch_tiled + tile_load / tile_matmul / tile_store"
             return device.launch(kernel, self.dim, [*args, math.ceil(pl.k / pl.tk)], block_dim=self.block_dim,
                                  tiled=True)
         self.block_dim = device.effective_block_dim(256)
         sizes = [pl.m, pl.n, pl.k]
         if variant == "simt-naive":
-            kernel = kernels.naive_kernel(pl.activation, pl.fused)
+            kernel = kernels.naive_kernel(pl.activation, pl.fused, pl.storage)
             self.dim, self.api = [pl.m, pl.n], "wp.launch (SIMT), one output per thread"
         else:
-            kernel = kernels.blocked_kernel(pl.activation, pl.fused, pl.r, pl.c)
+            kernel = kernels.blocked_kernel(pl.activation, pl.fused, pl.r, pl.c, pl.storage)
             self.dim = [math.ceil(pl.m / pl.r), math.ceil(pl.n / pl.c)]
             self.api = "wp.launch (SIMT), a register block per thread"
         return device.launch(kernel, self.dim, [*args, *sizes], block_dim=self.block_dim)
@@ -89,7 +90,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         occupancy=occupancy.describe(device.info, layer.block_dim, None, shared, block_dim=layer.block_dim,
                                      shared_bytes_source="estimate"),
         launch_shape={**shape, "dim": layer.dim, "block_dim": layer.block_dim, "api": layer.api,
-                      "epilogue": "fused" if pl.fused else "separate"},
+                      "epilogue": "fused" if pl.fused else "separate", "storage": pl.storage},
     )
 
 
