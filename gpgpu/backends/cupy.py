@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from gpgpu.backends import pci
 from gpgpu.backends.base import Device, DeviceInfo
 from gpgpu.backends.host import BASELINE_ONLY
 
@@ -38,7 +39,8 @@ class CupyDevice(Device):
             api_version=f"cupy {cupy.__version__}",
             driver_version=str(cupy.cuda.runtime.driverGetVersion()),
             compute_units=props.get("multiProcessorCount"), global_mem_bytes=props.get("totalGlobalMem"),
-            llc_bytes=props.get("l2CacheSize"), host_memory={"copy": None, **BASELINE_ONLY}, timer=TIMER)
+            llc_bytes=props.get("l2CacheSize"), host_memory={"copy": None, **BASELINE_ONLY}, timer=TIMER,
+            features={"pci_bus_id": pci.canonical(_bus_id(cupy, index))})
 
     def time(self, run) -> float:
         cp = self.cupy
@@ -53,3 +55,10 @@ class CupyDevice(Device):
     def synchronize(self) -> None:
         with self.cupy.cuda.Device(self.index):
             self.cupy.cuda.Device(self.index).synchronize()
+
+
+def _bus_id(cupy, index: int) -> str | None:
+    try:
+        return cupy.cuda.Device(index).pci_bus_id
+    except Exception:  # an old CuPy or a driver that will not say: the model-wide key stays
+        return None

@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.backends import kernelsrc, missing_extra
+from gpgpu.backends import kernelsrc, missing_extra, pci
 from gpgpu.backends.base import (
     Device,
     DeviceInfo,
@@ -127,6 +127,9 @@ class OpenCLDevice(Device):
             "device_version": dev.version.strip(),
         }
         subgroup_width = None
+        address = pci.opencl_address(dev)
+        if address:
+            features["pci_bus_id"] = address
         if self.is_nvidia:
             subgroup_width = _safe(lambda: dev.warp_size_nv, 32)
             features["compute_capability"] = _safe(

@@ -16,7 +16,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from gpgpu.backends import missing_extra
+from gpgpu.backends import missing_extra, pci
 from gpgpu.backends.base import Device, DeviceInfo, host_llc_bytes, wall_time
 from gpgpu.errors import KernelBuildError, Skip
 
@@ -143,7 +143,8 @@ class WarpDevice(Device):
                           "tiles": True, "float_atomics": True, "fp64": True,
                           # tile reductions lower to warp shuffles + shared memory on CUDA
                           "subgroups": True,
-                          "pageable_access": bool(getattr(dev, "is_cpu_memory_access_from_gpu_supported", False))},
+                          "pageable_access": bool(getattr(dev, "is_cpu_memory_access_from_gpu_supported", False)),
+                          "pci_bus_id": pci.canonical(getattr(dev, "pci_bus_id", None))},
                 host_memory=dict(CUDA_HOST_MEMORY),
                 timer=CUDA_TIMER,
             )
