@@ -281,9 +281,9 @@ def test_valid_combinations_pass_and_device_limits_skip():
     assert (pl.gx, pl.gy, pl.local_size, pl.buffers) == (16, 16, 256, 2)
     assert pl.local_bytes == 4 * 2 * 256 * 16
     with pytest.raises(Skip, match="local memory"):
-        geometry.check_launch(pl, 1024, [1024, 1024], 16384, "limit")
+        pl.check_launch(1024, [1024, 1024], 16384, "limit")
     with pytest.raises(Skip, match="exceeds"):
-        geometry.check_launch(pl, 128, [1024, 1024], None, "the device's max work-group size")
+        pl.check_launch(128, [1024, 1024], None, "the device's max work-group size")
 
 
 def test_traffic_counts_flops_and_compulsory_bytes():

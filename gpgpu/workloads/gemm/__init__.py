@@ -88,6 +88,7 @@ import numpy as np
 
 from gpgpu.workloads.axes import Axis
 from gpgpu.workloads.common import GROUP_SHAPES, group_axis
+from gpgpu.workloads.shared.gemm_tiles import GELU_C, GELU_CUBIC, STORAGE_BYTES
 from gpgpu.workloads.spec import Cell, Check, Readout, Traffic, Variant, Workload
 
 U = 2.0**-24
@@ -96,8 +97,6 @@ MATH = ("fp32", "tf32")
 STATISTICAL_FACTOR = 64  # times float32's random-walk error level sqrt(K + 1) u: beyond it, not float32
 STATISTICAL_FLOOR = 2.0**-16  # relative: below it the API's tanh, not the product, dominates
 STATISTICAL_MIN = 256  # outputs checked before an L2 error says anything about the arithmetic
-GELU_C = math.sqrt(2.0 / math.pi)
-GELU_CUBIC = 0.044715
 GELU_SLOPE = 1.13  # max |d gelu / dx| (1.1289 at x = 2.42)
 GELU_ULPS = 8  # rounding of the tanh argument c (x + 0.044715 x^3), relative, in units of u
 TANH_ABS = 2.0**-20  # absolute floor for the API's tanh (a few ulp of 1, or an exp-based tanh near 0)
@@ -108,7 +107,6 @@ CHECK_ALL = 512  # up to here every row is checked against the reference
 CHECK_SAMPLE = 256  # rows checked beyond it
 EDGE = 64  # of them, the first and last EDGE rows (the tail tiles)
 ACTIVATIONS = ("none", "relu", "gelu")
-STORAGE_BYTES = {"fp32": 4, "fp16": 2}  # bytes an element of X and W takes in memory
 
 # Work-group output tiles: TM rows of X x TN rows of W, TK columns of k staged per barrier.
 TILES = ("8x8x8", "16x16x8", "16x16x16", "32x32x8", "32x32x16", "32x32x32", "64x64x8", "64x64x16",

@@ -1,7 +1,7 @@
 """gemm in GLSL compute (kernels/gemm/gemm.comp), on the launch geometry every language shares.
 
 Mesa's llvmpipe ends every shader loop after 65535 trips (nested loops counted together), silently:
-there k is split into chunks (geometry.k_chunks), each one dispatch, the partial sums carried
+there k is split into chunks (TilePlan.k_chunks), each one dispatch, the partial sums carried
 between them in out (float32: the same additions in the same order as one pass), the last chunk
 finishing the outputs. GLSL has no vector wider than vec4 and no unaligned vector load: vec4 reads
 X and W as vec4 only where K % 4 == 0 (every row then starts on a vec4), else as floats. Half
@@ -14,7 +14,7 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.gemm.geometry import check_launch, defines, k_chunks, loop_iterations, own_traffic, plan
+from gpgpu.workloads.gemm.geometry import own_traffic, plan
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "gemm/gemm.comp"
@@ -40,15 +40,15 @@ class Layer:
         pl = self.pl
         if pl.vec4 and pl.lanes != 4:
             raise Skip(f"vector={pl.lanes}: GLSL vectors have at most 4 components")
-        check_launch(pl, info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
+        pl.check_launch(info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
                      "GL_MAX_COMPUTE_WORK_GROUP_INVOCATIONS")
-        self.chunks = k_chunks(pl, info.features.get("loop_limit"))
+        self.chunks = pl.k_chunks(info.features.get("loop_limit"))
         longest = max(end - begin for begin, end in self.chunks)
-        device.require_loop(loop_iterations(pl, longest), "one dispatch's k loop")  # a guard: chunks fit
+        device.require_loop(pl.loop_iterations(longest), "one dispatch's k loop")  # a guard: chunks fit
         groups_n, groups_m = pl.groups
         self.groups_n, self.group_count = groups_n, groups_n * groups_m
         self.grid = device.grid(self.group_count)  # a launch the device cannot take is a skip, here
-        flags = {**defines(pl, suffix=""), "VEC4_GLOBAL": int(pl.vec4 and pl.k % 4 == 0), "KERNEL_EPILOGUE": 0}
+        flags = {**pl.defines(suffix=""), "VEC4_GLOBAL": int(pl.vec4 and pl.k % 4 == 0), "KERNEL_EPILOGUE": 0}
         self.program = device.build(KERNEL_FILE, flags, pl.local_bytes)
         self.epilogue = None
         if not pl.fused:

@@ -9,7 +9,7 @@ import numpy as np
 
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.gemm.geometry import check_launch, defines, own_traffic, plan
+from gpgpu.workloads.gemm.geometry import own_traffic, plan
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNEL_FILE = "gemm/gemm.cl"
@@ -23,9 +23,9 @@ class Layer:
         info = device.info
         self.device, self.pl = device, plan(cell)
         pl = self.pl
-        check_launch(pl, info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
+        pl.check_launch(info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
                      "the device's max work-group size")
-        built = device.build(KERNEL_FILE, defines(pl))
+        built = device.build(KERNEL_FILE, pl.defines())
         self.name = "gemm_naive" if pl.tk == 0 else "gemm_tiled"
         self.kernel = built.kernel(self.name)
         self.epilogue = built.kernel("gemm_epilogue")

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
-from gpgpu.workloads.gemm.geometry import check_launch, own_traffic, plan
+from gpgpu.workloads.gemm.geometry import own_traffic, plan
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNELS = "gemm/gemm_warp.py"
@@ -45,7 +45,7 @@ class Layer:
         if variant == "tile-api":
             self.block_dim = device.effective_block_dim(TILE_BLOCK_DIM)
             if device.info.kind != "cpu":
-                check_launch(pl, device.info.max_work_group_size, None, device.info.local_mem_bytes,
+                pl.check_launch(device.info.max_work_group_size, None, device.info.local_mem_bytes,
                              "Warp's CUDA block limit")
             kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk, pl.storage)
             self.dim, self.api = [*reversed(pl.groups)], "wp.launch_tiled + tile_load / tile_matmul / tile_store"

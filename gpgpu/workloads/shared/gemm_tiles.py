@@ -1,13 +1,17 @@
-"""Host side of the gemm kernels (kernels/gemm/gemm.cl, gemm_core.comp) for workloads that include
-them as building blocks (conv2d-layer's im2col and implicit GEMMs, mlp's layers): the launch
-geometry of one call out = act(X @ W^T + b), X (M, K), W (N, K), in the kernels' own terms, and the
-defines that select it. It follows gpgpu/workloads/gemm/geometry.py, which a workload may not
-import: the kernels and this module are the contract.
+"""Host side of the gemm kernels (kernels/gemm/gemm.cl, gemm_core.comp): the launch geometry of one
+call out = act(X @ W^T + b), X (M, K), W (N, K), in the kernels' own terms, the defines that select
+it, the device limits it must meet and, for a driver that ends long shader loops (llvmpipe), the
+k-chunks one dispatch sums. gemm's own geometry (gpgpu/workloads/gemm/geometry.py) builds on it,
+and so do the workloads that include the kernels as building blocks (conv2d-layer's im2col and
+implicit GEMMs, mlp's layers), which may not import gemm itself: the kernels and this module are
+the contract.
 
-Ownership, as in gemm: work-group (gx_id, gy_id) computes out[m0 : m0 + TM, n0 : n0 + TN]; its
-work-items form a GX x GY grid (GX = TN / C, GY = TM / R), each owning an R x C register block
-(vec4: C contiguous columns held as vectors of `lanes`). naive: one output per work-item, a TN x TM
-work-group, nothing staged (tk = 0)."""
+Ownership: work-group (gx_id, gy_id) computes out[m0 : m0 + TM, n0 : n0 + TN] with m0 = gy_id TM,
+n0 = gx_id TN; its work-items form a GX x GY grid (GX = TN / C along n, GY = TM / R along m), each
+owning an R x C register block: rows m0 + ty R + r and columns n0 + tx + c GX, so neighbouring
+work-items are on neighbouring columns, which a GPU's coalescing and PoCL's vectorisation across
+work-items both want. vec4 instead owns C contiguous columns, held as vectors of `lanes`. naive:
+one output per work-item, a TN x TM work-group, nothing staged (tk = 0)."""
 
 from __future__ import annotations
 
@@ -17,9 +21,18 @@ from dataclasses import dataclass
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
 
-ACTIVATION_CODES = {"none": 0, "relu": 1}  # gemm's codes (2 is its GELU, which nothing here uses)
+ACTIVATION_CODES = {"none": 0, "relu": 1, "gelu": 2}
+GELU_C = math.sqrt(2.0 / math.pi)  # GELU's tanh form: 0.5 x (1 + tanh(GELU_C (x + GELU_CUBIC x^3)))
+GELU_CUBIC = 0.044715
 VECTOR_WIDTHS = (4, 8, 16)
 FLOAT = 4
+STORAGE_BYTES = {"fp32": 4, "fp16": 2}  # bytes an element of X and W takes in memory
+
+
+def float_literal(value: float, suffix: str = "f") -> str:
+    """A float32 constant as a literal that parses back to the same float32 (9 significant digits)."""
+    text = f"{value:.9g}"
+    return (text if "." in text or "e" in text else text + ".0") + suffix
 
 
 def parse_tile(text: str) -> tuple[int, int, int]:
@@ -63,10 +76,22 @@ class TilePlan:
     r: int = 1
     c: int = 1
     lanes: int = 1  # vec4: lanes of the vector type (1: scalar accumulators)
+    buffers: int = 1  # local slabs per operand: 2 double-buffers them (gemm's prefetch)
+    fused: bool = True  # bias and activation in the store (False: gemm_epilogue's second pass)
+    storage: str = "fp32"  # how X and W are stored (fp16: halves, converted on load; slabs stay float)
 
     @property
     def vec4(self) -> bool:
         return self.lanes > 1
+
+    @property
+    def half(self) -> bool:
+        return self.storage == "fp16"
+
+    @property
+    def element(self) -> int:
+        """Bytes of one stored element of X and W."""
+        return STORAGE_BYTES[self.storage]
 
     @property
     def gx(self) -> int:
@@ -92,18 +117,20 @@ class TilePlan:
 
     @property
     def local_bytes(self) -> int:
-        return FLOAT * (self.tm + self.tn) * self.tk
+        return FLOAT * self.buffers * (self.tm + self.tn) * self.tk
 
     def shape(self) -> dict:
         return {"tile": f"{self.tm}x{self.tn}x{self.tk}", "block": f"{self.r}x{self.c}", "vector": self.lanes,
                 "group": f"{self.gx}x{self.gy}", "groups": list(self.groups), "m": self.m, "n": self.n, "k": self.k}
 
     def defines(self, suffix: str = "f") -> dict[str, object]:
-        """gemm.cl's / gemm_core.comp's defines for this call, the bias and activation fused."""
+        """gemm.cl's / gemm_core.comp's defines for this call (suffix: a float literal's, "f" in
+        OpenCL C, none in GLSL)."""
         return {"KERNEL_NAIVE": int(self.tk == 0), "TM": self.tm, "TN": self.tn, "TK": max(self.tk, 1),
                 "WR": self.r, "WC": self.c, "GX": self.gx, "GY": self.gy, "VEC4": int(self.vec4),
-                "VW": max(self.lanes, 1), "BUFFERS": 1, "FUSED": 1, "ACTIVATION": ACTIVATION_CODES[self.activation],
-                "GELU_C": "0.0" + suffix, "GELU_CUBIC": "0.0" + suffix}
+                "VW": max(self.lanes, 1), "BUFFERS": self.buffers, "FUSED": int(self.fused),
+                "HALF_STORAGE": int(self.half), "ACTIVATION": ACTIVATION_CODES[self.activation],
+                "GELU_C": float_literal(GELU_C, suffix), "GELU_CUBIC": float_literal(GELU_CUBIC, suffix)}
 
     def check_launch(self, max_group: int | None, max_sizes: list[int] | None, local_limit: int | None,
                      what: str) -> None:
@@ -112,12 +139,13 @@ class TilePlan:
         if max_sizes and (self.gx > max_sizes[0] or self.gy > max_sizes[1]):
             raise Skip(f"a {self.gx}x{self.gy} work-group exceeds the per-dimension limits {max_sizes[:2]}")
         if local_limit is not None and self.local_bytes > local_limit:
-            raise Skip(f"tile={self.tm}x{self.tn}x{self.tk} needs {self.local_bytes} bytes of local memory; "
-                       f"the device has {local_limit}")
+            raise Skip(f"tile={self.tm}x{self.tn}x{self.tk} needs {self.local_bytes} bytes of local memory "
+                       f"({self.buffers} x (TM + TN) x TK floats); the device has {local_limit}")
 
     def loop_iterations(self, k_length: int) -> int:
         """Loop trips of one invocation summing `k_length` columns, counted as llvmpipe counts them
-        against its limit (every trip of every loop, nested loops together, none unrolled)."""
+        against its limit (every trip of every loop, the failing test included, nested loops
+        together), as if no loop were unrolled: an upper bound."""
         if self.tk == 0:
             return k_length + 2
         return math.ceil(k_length / self.tk) * self._slab_trips() + 2 + self.r * (self.c + 1)
@@ -128,8 +156,10 @@ class TilePlan:
         return slab(self.tm) + slab(self.tn) + self.tk * per_k + 1
 
     def k_chunks(self, loop_limit: int | None) -> list[tuple[int, int]]:
-        """Ranges of k each dispatch sums: all of k where loops are not limited; else whole slabs
-        whose loops stay within half the limit, partial sums carried between dispatches in out."""
+        """Ranges of k [begin, end) each dispatch sums: all of k where loops are not limited; else
+        the longest whole number of slabs whose loops stay within half the limit (partial sums
+        carried between dispatches in out, in float32: the same additions in the same order as one
+        pass)."""
         if not loop_limit:
             return [(0, self.k)]
         budget = loop_limit // 2  # a margin: the count is the driver's as measured
