@@ -1,7 +1,12 @@
 // Reductions (sum / min / max / dot) of float32 vectors.
 // Injected by the harness (-D): OP (0 sum, 1 min, 2 max, 3 dot), LOCAL_SIZE, ITEMS_PER_THREAD,
 // ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FINISH_ATOMIC (0 / 1),
-// USE_SUBGROUPS (0 none, 1 cl_khr_subgroups, 2 NVIDIA inline-PTX warp shuffle), VECTOR_WIDTH.
+// USE_SUBGROUPS (0 none, 1 cl_khr_subgroups, 2 NVIDIA inline-PTX warp shuffle), VECTOR_WIDTH,
+// LOCAL_EXTRA_WORDS (reduce_tree's pad: floats of local memory a group reserves beyond its scratch).
+
+#ifndef LOCAL_EXTRA_WORDS
+#define LOCAL_EXTRA_WORDS 0
+#endif
 
 #if OP == 0
 #define IDENTITY 0.0f
@@ -87,6 +92,20 @@ void reduce_tree(const __global float* x, const __global float* y, __global floa
     const size_t base = get_group_id(0) * (2 * LOCAL_SIZE) + get_local_id(0);
     float value = base < n ? LOAD(base) : IDENTITY;
     if (base + LOCAL_SIZE < n) value = COMBINE(value, LOAD(base + LOCAL_SIZE));
+#if LOCAL_EXTRA_WORDS > 0
+    // The local_extra pad: local memory the group reserves but the reduction does not need, so that
+    // fewer groups fit a compute unit. A __local array nothing reads is deleted by the compiler, and
+    // one read only at constant indices may be split into scalars; so one word at an index known
+    // only at run time is stored and read back, under a test the compiler cannot decide (n is a
+    // kernel argument) and that never holds (n <= 2^28, the n axis's maximum). Not `0 * pad[i]`: a
+    // multiply by zero folds away under fast math. The whole array stays, untouched at run time:
+    // the kernel's CL_KERNEL_LOCAL_MEM_SIZE counts it (the tests check this).
+    __local float pad[LOCAL_EXTRA_WORDS];
+    if (n == 0xFFFFFFFFu) {
+        pad[(get_local_id(0) + n) % LOCAL_EXTRA_WORDS] = value;
+        value = COMBINE(value, pad[(get_local_id(0) + 1) % LOCAL_EXTRA_WORDS]);
+    }
+#endif
     const float total = group_reduce(scratch, value);
     if (get_local_id(0) == 0) partials[get_group_id(0)] = total;
 }

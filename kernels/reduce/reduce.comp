@@ -9,6 +9,12 @@
 // take n_total, the element count, for their scalar tail) and group_count (the real number of
 // work-groups: the host folds them into a 2-D dispatch, see flat_group()).
 // Bindings: 0 x (or the partials for KERNEL_PARTIALS), 1 y (dot only), 2 the output.
+// LOCAL_EXTRA_WORDS (KERNEL_TREE only, default 0): floats of shared memory a work-group reserves
+// beyond its scratch, the local_extra axis (a compile-time size: GLSL has no runtime shared sizes).
+
+#ifndef LOCAL_EXTRA_WORDS
+#define LOCAL_EXTRA_WORDS 0
+#endif
 
 #if defined(KERNEL_SUBGROUP)
 #extension GL_KHR_shader_subgroup_basic : require
@@ -137,6 +143,9 @@ void main() {
 }
 
 #elif defined(KERNEL_TREE)
+#if LOCAL_EXTRA_WORDS > 0
+shared float pad[LOCAL_EXTRA_WORDS];  // the local_extra pad (see main)
+#endif
 // Pass 1 of the tree: each work-item adds two elements while loading (Harris kernel 4).
 void main() {
     uint group = flat_group();
@@ -144,6 +153,15 @@ void main() {
     uint base = group * uint(2 * LOCAL_SIZE) + gl_LocalInvocationID.x;
     float value = base < n ? LOAD(base) : IDENTITY;
     if (base + uint(LOCAL_SIZE) < n) value = COMBINE(value, LOAD(base + uint(LOCAL_SIZE)));
+#if LOCAL_EXTRA_WORDS > 0
+    // The pad kept alive as in reduce.cl: one word at an index known only at run time, stored and
+    // read back under a test on the uniform n that the compiler cannot decide and that never holds
+    // (n <= 2^28). An unused shared variable is removed before its size is counted.
+    if (n == 0xFFFFFFFFu) {
+        pad[(gl_LocalInvocationID.x + n) % uint(LOCAL_EXTRA_WORDS)] = value;
+        value = COMBINE(value, pad[(gl_LocalInvocationID.x + 1u) % uint(LOCAL_EXTRA_WORDS)]);
+    }
+#endif
     float total = group_reduce(value);
     if (gl_LocalInvocationID.x == 0u) STORE(group, total);
 }

@@ -98,20 +98,29 @@ def atomic_kernel(op: str):
 
 
 @functools.cache
-def tree_kernel(op: str, local_size: int):
+def tree_kernel(op: str, local_size: int, extra_words: int = 0):
     """reduce_tree: each group stages 2 x local_size elements in two shared-memory tiles,
     combines them pairwise (the first add during load), and reduces the tile.
 
     tile_load zero-fills past the end, which is the identity of a sum but not of min/max:
     there the tiles are shifted back to end at n, re-reading elements another tile already
-    covered (harmless: min/max are idempotent). Needs n >= local_size (checked by the caller)."""
+    covered (harmless: min/max are idempotent). Needs n >= local_size (checked by the caller).
+
+    extra_words > 0 (the local_extra axis): a shared tile of that many floats the reduction does
+    not need. Warp sizes a tile kernel's shared memory in codegen, from every shared tile it
+    declares, used or not (Adjoint.get_total_required_shared), and requests that much dynamic
+    shared memory at each CUDA launch; so the uninitialised tile_empty reserves its bytes without
+    a touch the compiler could not remove, and costs no stores."""
     o = _Op(op)
     combine, ls, dot, clamp = o.combine, local_size, o.dot, o.code != 0
+    words, padded = max(extra_words, 1), extra_words > 0
 
     @wp.kernel(module="unique", enable_backward=False)
     def reduce_tree(x: wp.array[wp.float32], y: wp.array[wp.float32],
                     partials: wp.array[wp.float32], n: int):
         group, lane = wp.tid()
+        if wp.static(padded):
+            pad = wp.tile_empty(shape=words, dtype=wp.float32, storage="shared")  # noqa: F841 - reserved only
         first = group * (2 * ls)
         second = first + ls
         if wp.static(clamp):

@@ -34,13 +34,16 @@ AXES = [
          help="floats per load in `private` (4, 8 or 16: float4/8/16 where the API has them)"),
     Axis("finish", "str", ("two-pass",), choices=("two-pass", "atomic"), role="memory",
          help="combine work-group results by a second pass or one atomic per work-group"),
+    Axis("local_extra", "int", (0,), minimum=0, maximum=2**20, role="launch",
+         help="bytes of local/shared memory each work-group of tree-local reserves beyond its scratch, "
+              "unused by the reduction (a multiple of 4): fewer groups fit a compute unit as it grows"),
 ]
 
 VARIANTS = [
     Variant("atomic", "every element combined into one global value by an atomic (scatter)",
             ("local_size",)),
     Variant("tree-local", "work-group tree in local/shared memory, first add during load; two passes",
-            ("local_size",)),
+            ("local_size", "local_extra")),
     Variant("coarsened", "each work-item folds items_per_thread elements, then a work-group tree",
             ("local_size", "items_per_thread", "access", "finish")),
     Variant("subgroup", "coarsened loop, then subgroup / warp-shuffle reductions; two passes",
@@ -123,6 +126,38 @@ class Reduce(Workload):
     def traffic(self, cell: Cell) -> Traffic:
         n, vectors = cell.p["n"], 2 if cell.p["op"] == "dot" else 1
         return Traffic(bytes_read=4 * n * vectors, bytes_written=4, flops=n * vectors, kind="read")
+
+    def invalid(self, cell: Cell) -> str | None:
+        extra = cell.p.get("local_extra", 0)
+        if extra % 4:
+            return f"local_extra={extra} is not a whole number of 4-byte words"
+        if extra and cell.device == WARP_CPU:
+            return WARP_CPU_NO_SHARED
+        return None
+
+
+# The local_extra axis (the occupancy experiment's third axis, beside local_size and items_per_thread):
+# pad memory each work-group reserves on top of what the reduction needs. Over the device's local
+# memory it is a skip at setup, before anything is built (as every local-memory limit here is).
+WARP_CPU = "warp:cpu"
+WARP_CPU_NO_SHARED = ("warp:cpu runs each work-group as one thread, its tiles in a fixed 256 KiB block per "
+                      "thread: extra shared memory per group limits no occupancy there (local_extra=0 runs)")
+
+
+def local_extra_words(cell: Cell) -> int:
+    """Floats of pad the cell's work-groups reserve (0 for variants without the axis)."""
+    return cell.p.get("local_extra", 0) // 4
+
+
+def require_local_memory(cell: Cell, scratch: int, limit: int | None, what: str) -> int:
+    """Local bytes per work-group (the reduction's `scratch` plus the local_extra pad), or a Skip
+    naming both parts when they exceed the device's `limit` (`what` names the limit)."""
+    extra = cell.p.get("local_extra", 0)
+    need = scratch + extra
+    if limit is not None and need > limit:
+        raise Skip(f"{cell.variant} with local_extra={extra} needs {need} bytes of local memory per work-group "
+                   f"({scratch} for the reduction + {extra} extra); {what} is {limit}")
+    return need
 
 
 def cancelling(n: int, rng: np.random.Generator) -> np.ndarray:

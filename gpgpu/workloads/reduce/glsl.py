@@ -8,6 +8,7 @@ import numpy as np
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.reduce import local_extra_words, require_local_memory
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
@@ -45,8 +46,12 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     atomic = _atomic_kind(cell, pl, info)
     base = defines(cell, pl, use_subgroups)
     shared = 0 if cell.variant in NO_SHARED else 4 * pl.local_size  # scratch[LOCAL_SIZE]
+    pad = {}
+    if cell.variant == "tree-local":  # plus the local_extra pad, against the driver's limit
+        shared = require_local_memory(cell, shared, info.local_mem_bytes, "GL_MAX_COMPUTE_SHARED_MEMORY_SIZE")
+        pad = {"LOCAL_EXTRA_WORDS": local_extra_words(cell)} if local_extra_words(cell) else {}
     pass1 = device.build(KERNEL_FILE, {**base, PASS1[cell.variant]: 1,
-                                       "FLOAT_ATOMIC_ADD": int(atomic == NATIVE_ADD)}, shared)
+                                       "FLOAT_ATOMIC_ADD": int(atomic == NATIVE_ADD), **pad}, shared)
     pass2 = "KERNEL_COMPENSATED_PAIRS" if cell.variant == "compensated" else "KERNEL_PARTIALS"
     finish = (device.build(KERNEL_FILE, {**base, pass2: 1, "FLOAT_ATOMIC_ADD": 0},
                            4 * pl.local_size) if pl.partials else None)

@@ -7,6 +7,7 @@ import numpy as np
 from gpgpu.backends import occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.reduce import local_extra_words, require_local_memory
 from gpgpu.workloads.reduce.geometry import (
     Plan,
     defines,
@@ -31,7 +32,12 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0
     require_local_size(pl.local_size, info.max_work_group_size, "the device's max work-group size")
-    built = device.build(KERNEL_FILE, defines(cell, pl, use_subgroups))
+    options = defines(cell, pl, use_subgroups)
+    if cell.variant == "tree-local":  # scratch[LOCAL_SIZE] plus the local_extra pad, against the device
+        require_local_memory(cell, 4 * pl.local_size, info.local_mem_bytes, "CL_DEVICE_LOCAL_MEM_SIZE")
+        if local_extra_words(cell):
+            options["LOCAL_EXTRA_WORDS"] = local_extra_words(cell)
+    built = device.build(KERNEL_FILE, options)
     pass1 = built.kernel(PASS1[cell.variant])
     report = device.kernel_report(built, PASS1[cell.variant])
     require_local_size(pl.local_size, report["max_work_group_size"], "this kernel's work-group limit")

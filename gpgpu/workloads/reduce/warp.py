@@ -16,11 +16,13 @@ import numpy as np
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
+from gpgpu.workloads.reduce import local_extra_words, require_local_memory
 from gpgpu.workloads.reduce.geometry import Plan, plan, require_compensable, require_vector_width
 from gpgpu.workloads.reduce.host import end_to_end, kernel_launch
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 
 WARP_SIZE = 32
+CPU_TILE_STORAGE = 256 * 1024  # WP_MAX_CPU_SHARED (warp/native/tile.h): a CPU kernel's shared tiles
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
@@ -35,6 +37,12 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     if cell.variant == "tree-local" and p["op"] in ("min", "max") and p["n"] < pl.local_size:
         raise Skip(f"tree-local min/max needs n >= local_size (n={p['n']}, local_size={pl.local_size})")
+    block_dim = device.effective_block_dim(pl.local_size)
+    shared = _shared_bytes(cell, pl, block_dim)
+    if cell.variant == "tree-local":  # the tiles plus the local_extra pad, against the device
+        limit = info.local_mem_bytes if info.kind != "cpu" else CPU_TILE_STORAGE
+        shared = require_local_memory(cell, shared, limit, "Warp's shared memory per block" if info.kind != "cpu"
+                                      else "Warp's CPU tile storage")
     x, y = _inputs(device, inputs, p["host_memory"])
     out = device.empty(1, np.float32)
     if cell.variant == "compensated":
@@ -59,9 +67,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         for command in commands:
             command.launch()
 
-    block_dim = device.effective_block_dim(pl.local_size)
     return kernel_launch(device, cell, pl, x, y, out, run,
-                         occupancy.describe(info, pl.local_size, None, _shared_bytes(cell, pl, block_dim),
+                         occupancy.describe(info, pl.local_size, None, shared,
                                             block_dim=block_dim, shared_bytes_source="estimate"),
                          block_dim=block_dim, serial_chain=_serial_chain(cell, pl, block_dim))
 
@@ -113,7 +120,8 @@ def _pass1(cell: Cell, device, kernels, pl: Plan, x, y, out, partials) -> Any:
         return device.launch(kernels.atomic_kernel(op), pl.global_size, [x.arg, y.arg, out, n],
                              block_dim=ls)
     if variant == "tree-local":
-        return device.launch(kernels.tree_kernel(op, ls), [pl.groups], [x.arg, y.arg, partials, n],
+        return device.launch(kernels.tree_kernel(op, ls, local_extra_words(cell)), [pl.groups],
+                             [x.arg, y.arg, partials, n],
                              block_dim=ls, tiled=True)
     if variant == "coarsened":
         args = [x.arg, y.arg, target, n, ls, pl.global_size, pl.items_per_thread, contiguous,
