@@ -265,3 +265,19 @@ def test_pair_drift_ignores_a_uniform_shift_and_widens_with_scatter():
     scattered = [m * f for m, f in zip(base, [0.6, 1.7, 1.0, 0.8, 1.3, 2.0, 0.7, 1.1, 0.9, 1.5])]
     assert pair_drift(cells(base), cells(scattered))["d"] > 0.5  # a machine busy for part of a run
     assert pair_drift(cells(base[:5]), cells(base[:5])) == {}  # too few cells to estimate
+
+
+def test_a_baseline_from_before_an_axis_matches_the_new_cells_at_its_default():
+    """gemm gained `storage` (default fp32) after runs were stored: an old cell's key lacks it, and
+    it must still meet the new cell that names the default, and not the one that does not."""
+    def gemm(key_state, samples_median=MS):
+        key = f"gemm/naive numpy:cpu {key_state}"
+        c = cell(key, samples=list(noisy(samples_median, 0.02, n=20, seed=3)))
+        return {**c, "workload": "gemm", "variant": "naive"}
+
+    old = run(1, [gemm("m=17 n=33 group=8x8")])
+    new = run(2, [gemm("m=17 n=33 storage=fp32 group=8x8"), gemm("m=17 n=33 storage=fp16 group=8x8")])
+    rows = compare_runs(old, new)
+    verdicts = {r.key: r.verdict for r in rows}
+    assert verdicts == {"gemm/naive numpy:cpu m=17 n=33 group=8x8": "same",
+                        "gemm/naive numpy:cpu m=17 n=33 storage=fp16 group=8x8": "only in B"}

@@ -183,14 +183,32 @@ class Row:
 
 def compare_runs(run_a: dict[str, Any], run_b: dict[str, Any],
                  threshold: float = DEFAULT_THRESHOLD) -> list[Row]:
-    """Every cell key of either run with its verdict, in A's order then B's new keys."""
-    cells_a = {c["key"]: c for c in run_a["cells"]}
-    cells_b = {c["key"]: c for c in run_b["cells"]}
+    """Every cell of either run with its verdict, in A's order then B's new cells; each row
+    under A's key where A has the cell."""
+    cells_a = {identity(c): c for c in run_a["cells"]}
+    cells_b = {identity(c): c for c in run_b["cells"]}
     noise = (device_noise(run_a), device_noise(run_b), pair_drift(cells_a, cells_b))
     rows = []
-    for key in [*cells_a, *(k for k in cells_b if k not in cells_a)]:
-        rows.append(_compare_cell(key, cells_a.get(key), cells_b.get(key), run_a, run_b, threshold, noise))
+    for ident in [*cells_a, *(k for k in cells_b if k not in cells_a)]:
+        a, b = cells_a.get(ident), cells_b.get(ident)
+        rows.append(_compare_cell((a or b)["key"], a, b, run_a, run_b, threshold, noise))
     return rows
+
+
+def identity(cell: dict[str, Any]) -> str:
+    """What makes two stored cells the same cell across versions of the suite: the key without
+    the `axis=value` pairs that hold today's default of their axis. An axis added after a run was
+    stored (gemm's `storage`, reduce's `local_extra`) is missing from that run's keys, and its
+    default is what those cells ran, so a baseline from before the axis still matches."""
+    today = specs.current_summary(cell.get("workload") or "")
+    prefix = f"{cell.get('workload')}/{cell.get('variant')} {cell.get('device')} "
+    key = cell["key"]
+    if today is None or not key.startswith(prefix):  # a workload this version lacks: the key as stored
+        return key
+    defaults = {name: str((axis.get("default") or [None])[0]) for name, axis in today["axes"].items()}
+    pairs = (pair.partition("=") for pair in key[len(prefix):].split(" ") if pair)
+    kept = [f"{name}={value}" for name, _, value in pairs if defaults.get(name) != value]
+    return prefix + " ".join(kept)
 
 
 def pair_drift(cells_a: dict[str, dict], cells_b: dict[str, dict]) -> dict[str, float]:
