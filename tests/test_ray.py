@@ -1,13 +1,17 @@
 """The Ray executor on a local cluster of this machine (a head that holds no device and worker
 nodes on this host, each advertising the CPU devices numpy:cpu and null:cpu): the same cells and
-verdicts as the local executor, records streamed into the head's database, and the cells of a
-killed node measured again on another node and stored once."""
+verdicts as the local executor, records streamed into the head's database, the cells of a
+killed node measured again on another node and stored once, and a head interrupted with Ctrl-C
+(a `gpgpu run --executor ray --address` process) keeping its cells for a `--resume` through Ray."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -21,8 +25,10 @@ from gpgpu.harness import matrix as matrix_mod  # noqa: E402
 from gpgpu.harness import runner  # noqa: E402
 from gpgpu.harness.executors.ray_resources import node_resources  # noqa: E402
 from gpgpu.harness.results import load, parse_run_ref  # noqa: E402
+from gpgpu.workloads.spec import Cell  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 DEVICES = ("numpy:cpu", "null:cpu")
 FAULTS = """
 [[faults]]
@@ -41,6 +47,28 @@ end_to_end_budget_s = 0.0
 variants = ["slow"]
 n = [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120]
 delay_ms = [400]
+"""
+RESUMABLE = """
+[measure]
+budget_s = 0.01
+min_samples = 2
+max_samples = 2
+warmup = 0
+end_to_end_budget_s = 0.0
+
+[[reduce]]
+variants = ["library"]
+n = [1000, 4096]
+op = ["sum", "min", "max", "dot"]
+
+[[faults]]
+variants = ["ok", "wrong", "raise"]
+n = [100, 1000]
+
+[[faults]]
+variants = ["slow"]
+n = [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140, 150, 160]
+delay_ms = [150]
 """
 # a node's death is noticed within about a second, not Ray's default of several
 FAST_HEALTH_CHECKS = {"health_check_initial_delay_ms": 0, "health_check_period_ms": 300,
@@ -111,6 +139,8 @@ def test_ray_gives_the_local_cells_and_verdicts_streamed_from_its_nodes(cluster,
     measured = [c for c in remote["cells"] if "executor" in c["detail"]]
     assert measured and all(c["detail"]["executor"]["node_id"] in worker_ids for c in measured)
     assert all(c["detail"]["executor"]["attempt"] == 1 for c in measured)
+    # a device's cells go out in batches, one task each, measured back to back on its node
+    assert max(c["detail"]["executor"]["batch_size"] for c in measured) > 1
     # each device's record names the nodes that advertised it; the provenance says how it ran
     assert {len(remote["devices"][s]["ray_nodes"]) for s in DEVICES} == {2}
     assert remote["provenance"]["executions"][0]["executor"] == "ray"
@@ -183,3 +213,52 @@ def _descendants(pid: int) -> list[int]:
 def _rows(db: Path, sql: str) -> list[tuple]:
     with sqlite3.connect(db) as con:
         return con.execute(sql).fetchall()
+
+
+def test_an_interrupted_ray_head_keeps_its_cells_and_resume_through_ray_finishes_the_plan(cluster, tmp_path):
+    matrix, db = tmp_path / "resumable.toml", tmp_path / "ray.sqlite"
+    matrix.write_text(RESUMABLE)
+    # the head is a CLI process, as a user runs it: SIGINT is its Ctrl-C
+    head = [sys.executable, "-m", "gpgpu", "run", "--executor", "ray", "--address", cluster.address, "--db", str(db)]
+    proc = subprocess.Popen([*head, "--matrix", str(matrix), "--backend", "numpy", "--backend", "null",
+                             "--timeout", "60"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stored = "SELECT count(*) FROM cells"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+        if db.exists() and _count(db, stored) >= 6:
+            break
+    proc.send_signal(signal.SIGINT)  # mid-run: some cells stored, others in flight or queued
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err  # the CLI's "interrupted, cells kept" exit
+    assert "interrupted; measured cells are kept" in err and "--resume" in err
+    kept = _rows(db, "SELECT id, key, status, samples, detail FROM cells ORDER BY id")
+    plan = json.loads(_rows(db, "SELECT matrix FROM runs")[0][0])["plan"]
+    planned = {Cell(w, v, slug, tuple(tuple(kv) for kv in params)).key()
+               for slug, rows in plan["cells"].items() for w, v, params in rows}
+    assert len(planned) >= 30
+    assert 6 <= len(kept) < len(planned) and len({k for _, k, *_ in kept}) == len(kept)
+    assert _rows(db, "SELECT status FROM runs") == [("interrupted",)]
+
+    resumed = subprocess.run([*head, "--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    done = load(parse_run_ref(str(db)))
+    keys = [c["key"] for c in done["cells"]]
+    assert len(keys) == len(set(keys)) and set(keys) == planned and done["status"] == "complete"
+    # the cells stored before the interrupt are the same rows, untouched
+    again = {row[0]: row for row in _rows(db, "SELECT id, key, status, samples, detail FROM cells")}
+    assert all(again[row[0]] == row for row in kept)
+    assert [e["executor"] for e in done["provenance"]["executions"]] == ["ray", "ray"]
+    measured = [c for c in done["cells"] if c["id"] > kept[-1][0] and "executor" in c["detail"]]
+    assert measured and all(c["detail"]["executor"]["name"] == "ray" for c in measured)
+    # the same verdicts as an uninterrupted local run of the matrix
+    local = run(matrix, tmp_path / "local.sqlite", "local", ["reduce", "faults"], ["numpy", "null"])
+    assert verdicts(done) == verdicts(local)
+    assert set(verdicts(done).values()) == {"verified", "failed"}
+
+
+def _count(db: Path, sql: str) -> int:
+    try:
+        return _rows(db, sql)[0][0]
+    except sqlite3.OperationalError:  # the head has not made its tables yet
+        return 0

@@ -1,13 +1,21 @@
-"""The Ray executor: the devices of a Ray cluster's nodes, each cell a Ray task that asks for its
-device's resource (ray_resources.py), records streamed into the head's database as tasks finish
-(a ray.wait loop), a cell whose node or worker was lost submitted again (it lands on another node
-advertising the same device), the lost attempts kept in the cell's record.
+"""The Ray executor: the devices of a Ray cluster's nodes, a device's cells handed out in batches,
+each batch a Ray task that asks for its device's resource (ray_resources.py) and yields one
+record per cell (a streaming generator), records streamed into the head's database as they are
+yielded (a ray.wait loop), a cell whose node or worker was lost submitted again (it lands on
+another node advertising the same device), the lost attempts kept in the cell's record.
+
+A batch rather than a task per cell: Ray's scheduling round trip (the resource freed, a lease
+granted, the task pushed and its arguments read: 8-16 ms a cell on a loaded 2-core host) is paid
+once per batch, and a node measures the cells of a batch back to back, as the local executor
+does. A batch is at most BATCH_MAX cells and at most its device's share of the cells left per
+node advertising it, so the cells of a device still spread over every node that has it; a lost
+batch loses only the cell it was measuring (measured again, attempt + 1) and hands the rest back.
 
 Everything measured is stored as it arrives, so an interrupted head keeps it and `--resume`
 measures only what is missing (the runner skips results.done_keys). Without an address, Ray is
 started here with this host's devices as its only node.
 
-On a node, each task measures its cell through a DeviceWorker (the local runner's worker process)
+On a node, each task measures its cells through a DeviceWorker (the local runner's worker process)
 that the Ray worker process keeps between tasks: the device is opened once per Ray worker, not
 once per cell. This module is imported only for `--executor ray`: the rest needs no ray."""
 
@@ -35,6 +43,7 @@ from gpgpu.harness.executors.sink import CellSink, note_execution
 from gpgpu.workloads.spec import Cell
 
 MAX_ATTEMPTS = 3  # a cell whose node dies this often is stored as failed
+BATCH_MAX = 16  # the most cells of one device in one task
 WAIT_S = 1.0  # the longest ray.wait: between waits the head looks for devices no live node has
 
 
@@ -50,16 +59,18 @@ def discover_here() -> dict[str, Any]:
     return runner.discover()
 
 
-@ray.remote(num_cpus=0, max_retries=0)  # the head submits again, keeping the lost attempt
-def measure_here(slug: str, workload: str, variant: str, params: list, worker_options: dict,
-                 timeout_s: float) -> dict[str, Any]:
+@ray.remote(num_cpus=0, max_retries=0, num_returns="streaming")  # the head submits again, keeping the lost attempt
+def measure_here(slug: str, cells: list, worker_options: dict, timeout_s: float):
+    """Measure a batch of one device's cells ([workload, variant, params] each) in order, yielding
+    each record as soon as it is measured."""
     worker = _worker_for(slug, worker_options)
-    cell = Cell(workload, variant, slug, tuple(tuple(kv) for kv in params))
-    started = time.time()
-    record = runner._measure_cell(worker, cell, timeout_s)
-    record["node"] = {"host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id(),
-                      "pid": os.getpid(), "started_at": started, "ended_at": time.time()}
-    return record
+    node = {"host": socket.gethostname(), "node_id": ray.get_runtime_context().get_node_id(), "pid": os.getpid()}
+    for workload, variant, params in cells:
+        cell = Cell(workload, variant, slug, tuple(tuple(kv) for kv in params))
+        started = time.time()
+        record = runner._measure_cell(worker, cell, timeout_s)
+        record["node"] = {**node, "started_at": started, "ended_at": time.time()}
+        yield record
 
 
 def _worker_for(slug: str, worker_options: dict) -> runner.DeviceWorker:
@@ -79,12 +90,21 @@ def _worker_for(slug: str, worker_options: dict) -> runner.DeviceWorker:
 # ---- on the head ----------------------------------------------------------------------------
 @dataclass
 class Flight:
-    """One submitted cell: which attempt it is, what the earlier ones were lost to."""
+    """One cell to measure: which attempt it is, what the earlier ones were lost to."""
 
     slug: str
     cell: Cell
     attempt: int = 1
     lost: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Batch:
+    """One submitted task: a device's cells, those not landed yet first in line."""
+
+    slug: str
+    flights: deque
+    size: int = 0
     submitted: float = 0.0
 
 
@@ -185,13 +205,13 @@ class _RayRun:
         units = physical_units(list(infos.values()))
         self.infos = infos
         self.wanted = {slug: task_resources(info, units[slug], executor.parallel) for slug, info in infos.items()}
-        self.queues = {slug: deque(todo[slug]) for slug in infos}
+        self.queues = {slug: deque(Flight(slug, c) for c in todo[slug]) for slug in infos}
         self.cached = {slug: {} if options.fresh_ceilings else runner._cached_ceilings(info["fingerprint"], todo[slug])
                        for slug, info in infos.items()}
         self.ceilings_left = {slug: {c.key() for c in todo[slug] if c.workload == workloads.CEILING
                                      and skip_or_cached(c, skips, self.cached[slug]) is None} for slug in infos}
         self.measured_ceilings: dict[str, dict[str, dict]] = {slug: {} for slug in infos}
-        self.in_flight: dict[Any, Flight] = {}
+        self.in_flight: dict[Any, Batch] = {}  # a task's ObjectRefGenerator -> its batch
         self.abandoned: set[str] = set()
         self.worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
         self.alive: list[dict] | None = None  # the live nodes, asked of Ray again only when they may have changed
@@ -209,61 +229,87 @@ class _RayRun:
             if not self.in_flight:
                 return not self.abandoned
             ready, _ = ray.wait(list(self.in_flight), num_returns=1, timeout=WAIT_S)
-            for ref in ready:
-                self._land(ref)
+            for gen in ready:
+                self._land(gen)
             if not ready:
                 self.alive = None
                 self._abandon_devices_without_nodes()
 
+    def _nodes_for(self, slug: str, alive: list[dict]) -> int:
+        return sum(1 for n in alive if advertises(n["Resources"], self.wanted[slug]))
+
     def _window(self, slug: str, alive: list[dict]) -> int:
-        """Cells of a device in flight at once: one per live node that can run them (`none`: one in all)."""
+        """Batches of a device in flight at once: one per live node that can run them (`none`: one in all)."""
         if self.executor.parallel == "none":
             return 0 if self.in_flight else 1
-        mine = sum(1 for f in self.in_flight.values() if f.slug == slug)
-        return sum(1 for n in alive if advertises(n["Resources"], self.wanted[slug])) - mine
+        mine = sum(1 for b in self.in_flight.values() if b.slug == slug)
+        return self._nodes_for(slug, alive) - mine
 
     def _submit_what_fits(self) -> None:
         alive = self.live_nodes()
         for slug, waiting in self.queues.items():
             room = self._window(slug, alive)
             while waiting and room > 0:
-                cell = waiting.popleft()
-                record = skip_or_cached(cell, self.skips, self.cached[slug])
-                if record is not None:
-                    self.sink.store(cell, record)
-                    continue
-                self._submit(Flight(slug, cell))
-                room -= 1
+                # the device's share of what is left per node, so every node that has it gets some
+                size = min(BATCH_MAX, -(-len(waiting) // max(1, self._nodes_for(slug, alive))))
+                batch = Batch(slug, deque())
+                while waiting and len(batch.flights) < size:
+                    flight = waiting.popleft()
+                    record = skip_or_cached(flight.cell, self.skips, self.cached[slug])
+                    if record is not None:
+                        self.sink.store(flight.cell, record)
+                    else:
+                        batch.flights.append(flight)
+                if batch.flights:
+                    self._submit(batch)
+                    room -= 1
 
-    def _submit(self, flight: Flight) -> None:
-        flight.submitted = time.perf_counter()
-        c = flight.cell
-        ref = measure_here.options(resources=self.wanted[flight.slug]).remote(
-            flight.slug, c.workload, c.variant, [list(kv) for kv in c.params], self.worker_options,
-            self.options.timeout_s)
-        self.in_flight[ref] = flight
+    def _submit(self, batch: Batch) -> None:
+        batch.submitted, batch.size = time.perf_counter(), len(batch.flights)
+        cells = [[f.cell.workload, f.cell.variant, [list(kv) for kv in f.cell.params]] for f in batch.flights]
+        gen = measure_here.options(resources=self.wanted[batch.slug]).remote(
+            batch.slug, cells, self.worker_options, self.options.timeout_s)
+        self.in_flight[gen] = batch
 
-    def _land(self, ref) -> None:
-        flight = self.in_flight.pop(ref)
+    def _land(self, gen) -> None:
+        """The batch's next record (its first cell's), or how the batch ended."""
+        batch = self.in_flight[gen]
+        try:
+            ref = next(gen)
+        except StopIteration:  # every cell landed (any left over would go back: none should be)
+            self._hand_back(gen, batch)
+            return
+        flight = batch.flights.popleft()
         try:
             record = ray.get(ref)
         except ray.exceptions.RayTaskError as exc:  # the task itself raised: a bug, not a lost node
             record = {"status": "failed", "reason": f"the Ray task failed: {str(exc).splitlines()[0]}"[:400]}
+            self._hand_back(gen, batch)
         except ray.exceptions.RayError as exc:  # its worker or node was lost: run it again elsewhere
             self.alive = None
+            self._hand_back(gen, batch)
             flight.lost.append(f"{type(exc).__name__}: {str(exc).splitlines()[0]}"[:300])
             if flight.attempt < MAX_ATTEMPTS:
                 flight.attempt += 1
-                self._submit(flight)
+                self.queues[batch.slug].appendleft(flight)
                 return
             record = {"status": "failed", "reason": f"lost with its node or worker {MAX_ATTEMPTS} times: "
                                                     f"{flight.lost[-1]}"}
-        self._store(flight, record, time.perf_counter() - flight.submitted)
+        self._store(flight, record, batch)
 
-    def _store(self, flight: Flight, record: dict[str, Any], latency_s: float) -> None:
+    def _hand_back(self, gen, batch: Batch) -> None:
+        """The batch's task ended before its last cell: the cells it never began go back to the front
+        of their device's queue, as they were (only the cell it was measuring was lost)."""
+        del self.in_flight[gen]
+        self.queues[batch.slug].extendleft(reversed(batch.flights))
+        batch.flights.clear()
+
+    def _store(self, flight: Flight, record: dict[str, Any], batch: Batch) -> None:
         node = record.pop("node", {})
+        # head_latency_s: from the submission of the cell's batch to its record landing here
         record["executor"] = {"name": "ray", **node, "attempt": flight.attempt, "lost": flight.lost,
-                              "head_latency_s": round(latency_s, 4)}
+                              "batch_size": batch.size,
+                              "head_latency_s": round(time.perf_counter() - batch.submitted, 4)}
         self.sink.store(flight.cell, record)
         if flight.cell.workload == workloads.CEILING:
             self._keep_ceiling(flight.slug, flight.cell.key(), record)
@@ -284,15 +330,15 @@ class _RayRun:
                 continue
             self.abandoned.add(slug)
             self.queues[slug].clear()
-            for ref, flight in list(self.in_flight.items()):
-                if flight.slug == slug:
-                    ray.cancel(ref, force=True)
-                    del self.in_flight[ref]
+            for gen, batch in list(self.in_flight.items()):
+                if batch.slug == slug:
+                    ray.cancel(gen, force=True)
+                    del self.in_flight[gen]
 
     def cancel_all(self) -> None:
-        for ref in list(self.in_flight):
+        for gen in list(self.in_flight):
             try:
-                ray.cancel(ref, force=True)
+                ray.cancel(gen, force=True)
             except Exception:  # noqa: BLE001 - a task that just finished cannot be cancelled
                 pass
         self.in_flight.clear()
