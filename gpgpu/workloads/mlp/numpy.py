@@ -1,5 +1,6 @@
 """mlp baseline: the float32 forward pass in NumPy, BLAS sgemm per layer into preallocated
-activations, bias and ReLU in place, then a float32 softmax (max subtracted)."""
+activations, bias and ReLU in place, then a float32 softmax (max subtracted). The pass is written
+once for any NumPy-like module (`xp`): cupy.py runs the same one on cuBLAS."""
 
 from __future__ import annotations
 
@@ -9,27 +10,34 @@ from gpgpu.workloads.mlp import layer_params
 from gpgpu.workloads.spec import Cell, Launch
 
 
-def setup(cell: Cell, device, inputs: dict) -> Launch:
-    layers = layer_params(inputs)
-    x, batch = inputs["x"], cell.p["batch"]
-    acts = [np.empty((batch, w.shape[0]), np.float32) for w, _ in layers]
-    row_max = np.empty((batch, 1), np.float32)
-    probs = np.full_like(acts[-1], np.nan)
+class Forward:
+    """The forward pass over preallocated buffers of `xp` (numpy or cupy): layers is
+    [(W, b), ...] as arrays of xp, called with the batch x (batch, 784) of xp."""
 
-    def run() -> None:
-        source = x
-        for index, ((w, b), out) in enumerate(zip(layers, acts)):
-            np.matmul(source, w.T, out=out)
-            np.add(out, b, out=out)
-            if index < len(layers) - 1:
-                np.maximum(out, np.float32(0.0), out=out)
+    def __init__(self, layers: list, batch: int, xp=np):
+        self.layers, self.xp = layers, xp
+        self.acts = [xp.empty((batch, w.shape[0]), xp.float32) for w, _ in layers]
+        self.row_max = xp.empty((batch, 1), xp.float32)
+        self.probs = xp.full(self.acts[-1].shape, xp.nan, xp.float32)
+
+    def __call__(self, x) -> None:
+        xp, source = self.xp, x
+        for index, ((w, b), out) in enumerate(zip(self.layers, self.acts)):
+            xp.matmul(source, w.T, out=out)
+            xp.add(out, b, out=out)
+            if index < len(self.layers) - 1:
+                xp.maximum(out, xp.float32(0.0), out=out)
             source = out
-        np.max(source, axis=1, keepdims=True, out=row_max)
-        np.subtract(source, row_max, out=probs)
-        np.exp(probs, out=probs)
-        np.divide(probs, probs.sum(axis=1, keepdims=True), out=probs)
+        xp.max(source, axis=1, keepdims=True, out=self.row_max)
+        xp.subtract(source, self.row_max, out=self.probs)
+        xp.exp(self.probs, out=self.probs)
+        xp.divide(self.probs, self.probs.sum(axis=1, keepdims=True), out=self.probs)
 
-    return Launch(run=run, outputs=lambda: {"p": probs.copy()},
+
+def setup(cell: Cell, device, inputs: dict) -> Launch:
+    forward = Forward(layer_params(inputs), cell.p["batch"])
+    x = inputs["x"]
+    return Launch(run=lambda: forward(x), outputs=lambda: {"p": forward.probs.copy()},
                   launch_shape={"call": "np.matmul per layer (BLAS sgemm), bias and relu in place, float32 softmax"})
 
 
