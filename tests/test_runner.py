@@ -80,9 +80,10 @@ def run_with_statement_in_tree(tmp_path: Path, statement: str, *extra: str) -> t
 
 @needs_opencl
 def test_a_hanging_kernel_times_out_and_the_run_goes_on(tmp_path):
-    # spins on a value it never sees: the worker is killed, a fresh one runs on
+    # spins on a value it never sees: the worker is killed, a fresh one runs on (20 s: the fresh
+    # worker's PoCL build of the next cell took over 8 s on a loaded 2-core machine)
     _, got = run_with_statement_in_tree(tmp_path, "while (partials[0] != 12345.0f) partials[1] = 0.0f;",
-                                        "--timeout", "8")
+                                        "--timeout", "20")
     assert got["opencl/tree-local"] == ["timeout"]
     assert "verified" in got["opencl/coarsened"]
 

@@ -7,8 +7,9 @@ another node advertising the same device), the lost attempts kept in the cell's 
 A batch rather than a task per cell: Ray's scheduling round trip (the resource freed, a lease
 granted, the task pushed and its arguments read: 8-16 ms a cell on a loaded 2-core host) is paid
 once per batch, and a node measures the cells of a batch back to back, as the local executor
-does. A batch is at most BATCH_MAX cells and at most its device's share of the cells left per
-node advertising it, so the cells of a device still spread over every node that has it; a lost
+does. A batch is at most BATCH_MAX cells and at most a ROUNDS-th of its device's share of the
+cells left per node advertising it, so the cells of a device still spread over every node that
+has it, a late node included; a lost
 batch loses only the cell it was measuring (measured again, attempt + 1) and hands the rest back.
 
 Everything measured is stored as it arrives, so an interrupted head keeps it and `--resume`
@@ -44,6 +45,8 @@ from gpgpu.workloads.spec import Cell
 
 MAX_ATTEMPTS = 3  # a cell whose node dies this often is stored as failed
 BATCH_MAX = 16  # the most cells of one device in one task
+ROUNDS = 4  # a device's cells go out in at least this many batches per node, so a node that is
+# late (slower, or its first batch placed elsewhere) still gets some, and none holds a long tail
 WAIT_S = 1.0  # the longest ray.wait: between waits the head looks for devices no live node has
 
 
@@ -251,7 +254,7 @@ class _RayRun:
             room = self._window(slug, alive)
             while waiting and room > 0:
                 # the device's share of what is left per node, so every node that has it gets some
-                size = min(BATCH_MAX, -(-len(waiting) // max(1, self._nodes_for(slug, alive))))
+                size = min(BATCH_MAX, -(-len(waiting) // (ROUNDS * max(1, self._nodes_for(slug, alive)))))
                 batch = Batch(slug, deque())
                 while waiting and len(batch.flights) < size:
                     flight = waiting.popleft()
