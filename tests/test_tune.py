@@ -20,9 +20,9 @@ from gpgpu.errors import GpgpuError
 from gpgpu.harness import matrix as matrix_mod
 from gpgpu.harness.tune import cache
 from gpgpu.harness.tune.budget import parse_budget
-from gpgpu.harness.tune.search import Outcome, search
+from gpgpu.harness.tune.search import RECIPES, Coding, Outcome, Recipe, search
 from gpgpu.harness.tune.session import MEASURE, TuneSession, TuneSettings, find_device
-from gpgpu.harness.tune.space import build_space, point_key
+from gpgpu.harness.tune.space import SearchSpace, build_space, point_key
 from gpgpu.readout import compare
 
 HERE = Path(__file__).resolve().parent
@@ -127,6 +127,81 @@ def test_the_search_finds_a_point_of_the_tie_set_in_half_the_space():
         assert len({point_key(p) for p in seen}) == len(seen)  # no point evaluated twice
         found += repr(point_key(trace.best().point)) in ties
     assert found >= 9
+
+
+def blur_space():
+    """blur/separable-local over its 14 work-group shapes and 3 weight spaces: 42 points."""
+    return build_space("blur", "separable-local", "opencl:fake", {"weights": ["constant", "global", "compile-time"]})
+
+
+@pytest.mark.parametrize("shapes", ["categorical", "xy", "size-aspect"])
+def test_the_coding_round_trips_every_point_of_a_space(shapes):
+    import optuna
+
+    for space in (blur_space(), reduce_space()):
+        coding = Coding(space, shapes)
+        distributions = coding.distributions(optuna)
+        for point in space.points():
+            params = coding.encode(point)
+            assert set(params) == set(distributions)
+            assert all(distributions[k]._contains(distributions[k].to_internal_repr(v)) for k, v in params.items())
+            assert coding.decode(params) == point and coding.exact(params)
+    assert (shapes != "categorical") == ("group.0" in Coding(blur_space(), shapes).distributions(optuna))
+
+
+def test_a_shape_axis_is_two_ordinals_and_a_proposal_between_shapes_decodes_to_the_nearest():
+    coding = Coding(blur_space(), "xy")
+    ranks = coding.shapes["group"]  # shape -> (rank of log2 width, rank of log2 height)
+    assert ranks["1x1"] == (0, 0) and ranks["8x8"][0] < ranks["16x16"][0] < ranks["32x32"][0]
+    assert ranks["32x4"][1] < ranks["32x8"][1] < ranks["32x32"][1] and ranks["32x4"][0] == ranks["32x32"][0]
+    a, b = coding.levels["group"]
+    on = set(ranks.values())
+    off = [(i, j) for i in range(len(a)) for j in range(len(b)) if (i, j) not in on]
+    assert off  # 14 shapes fill part of the 7 x 5 grid
+    for i, j in off:
+        params = {"group.0": i, "group.1": j, "weights": "global"}
+        assert not coding.exact(params)
+        nearest = coding.decode(params)["group"]
+        distance = {v: (r[0] - i) ** 2 + (r[1] - j) ** 2 for v, r in ranks.items()}
+        assert distance[nearest] == min(distance.values())
+    # a str axis that is not a power-of-two shape stays a categorical
+    odd = SearchSpace("blur", "separable-local", "opencl:fake",
+                      {"group": ("24x8", "8x8"), "pixel": ("r32f", "rgba8")}, {})
+    assert Coding(odd, "xy").shapes == {}
+    assert Coding(odd, "xy").decode({"group": "24x8", "pixel": "rgba8"}) == {"group": "24x8", "pixel": "rgba8"}
+
+
+def shape_landscape_ms(point: dict, best=("64x4", "global")) -> float:
+    """A bowl in log2 width x log2 height around one shape, times a factor per weight space: one
+    point within 5 % of the fastest among the 42."""
+    weights = ["constant", "global", "compile-time"]
+    x, y = (np.log2(v) for v in map(int, point["group"].split("x")))
+    x0, y0 = (np.log2(v) for v in map(int, best[0].split("x")))
+    shift = (weights.index(point["weights"]) - weights.index(best[1])) % 3
+    return (1 + 0.2 * np.hypot(x - x0, y - y0)) * (1 + 0.25 * shift)
+
+
+def test_tpe_learns_the_shape_structure_that_a_categorical_hides():
+    """On a landscape whose structure is in log2 width and height, tpe (shapes as ordinals, the
+    best quarter as its good set) reaches the one point within 5 % in at most a quarter of the
+    space, median over 10 fixed seeds; the pre-issue-19 recipe (group a categorical) and random do not."""
+    space = blur_space()
+
+    def evaluate(point):
+        return Outcome("verified", shape_landscape_ms(point) * 1e-3, cost_s=0.01)
+
+    def median_evaluations(strategy):
+        counts = []
+        for seed in range(10):
+            trace = search(space, strategy, parse_budget(str(space.size())), seed, evaluate)
+            assert len({point_key(s.point) for s in trace.steps}) == len(trace.steps)
+            counts.append(trace.first_within(1e-3, 0.05).evaluations)
+        return float(np.median(counts))
+
+    assert RECIPES["tpe"].shapes == "xy"
+    quarter = space.size() / 4
+    assert median_evaluations("tpe") <= quarter
+    assert median_evaluations(Recipe("tpe")) > quarter and median_evaluations("random") > quarter
 
 
 def test_invalid_combinations_are_never_evaluated(monkeypatch):

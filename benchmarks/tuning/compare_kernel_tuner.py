@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 from gpgpu.commands.tune import tie_set  # noqa: E402 - after the sys.path line
 from gpgpu.harness import results  # noqa: E402 - after the sys.path line
 from gpgpu.harness.tune.budget import Budget  # noqa: E402 - after the sys.path line
-from gpgpu.harness.tune.search import Outcome, search  # noqa: E402 - after the sys.path line
+from gpgpu.harness.tune.search import Outcome, Recipe, search  # noqa: E402 - after the sys.path line
 from gpgpu.harness.tune.session import TuneSettings  # noqa: E402 - after the sys.path line
 from gpgpu.harness.tune.space import SearchSpace, point_key  # noqa: E402 - after the sys.path line
 from gpgpu.workloads.axes import format_state  # noqa: E402 - after the sys.path line
@@ -45,7 +45,11 @@ from gpgpu.workloads.common import parse_group  # noqa: E402 - after the sys.pat
 
 DEFAULT_DB = ROOT / "benchmarks" / "tuning" / "results" / "landscapes.sqlite"
 DEFAULT_OUT = ROOT / "benchmarks" / "tuning" / "results" / "comparison"
-OUR_STRATEGIES = ("random", "tpe")
+# (label, strategy): gpgpu tune's strategies, and TPE as it was before issue 19 (a shape axis such
+# as blur's group a categorical) to show what the ordinal coding of shapes changed
+OUR_STRATEGIES = (("random", "random"),
+                  ("tpe before issue 19 (group categorical, gamma optuna's)", Recipe("tpe")),
+                  ("tpe", "tpe"))
 KT_STRATEGIES = ("random_sample", "genetic_algorithm", "simulated_annealing", "greedy_ils", "pso", "bayes_opt")
 
 
@@ -122,7 +126,7 @@ def _is_exhaustive(run: dict[str, Any], study: Study) -> bool:
             and space.get("variant") == study.variant)
 
 
-def replay_ours(land: Landscape, strategy: str, seed: int, tolerance: float) -> dict[str, Any]:
+def replay_ours(land: Landscape, strategy: str | Recipe, seed: int, tolerance: float) -> dict[str, Any]:
     def evaluate(point):
         cell = land.points[point_key(point)]
         return Outcome("verified", cell["median_s"], float(cell["detail"].get("wall_s") or 0.0))
@@ -201,17 +205,19 @@ def summarise(runs: list[dict[str, Any]], land: Landscape) -> dict[str, Any]:
             "share": statistics.median(evals) / size, "reached": sum(r["evaluations"] is not None for r in runs)}
 
 
-def study_tables(land: Landscape, rows: list[list], ties) -> str:
+def study_tables(land: Landscape, rows: list[list], ties, robust: int = 0) -> str:
     spec_axes = __import__("gpgpu.workloads", fromlist=["get"]).get(land.study.workload).axes
     best = land.optimum()
     names = list(land.space.axes)
+    near = sum(c["median_s"] <= best["median_s"] * 1.05 for c in land.points.values())
     head = (f"### {land.study.workload}/{land.study.variant} on {land.space.device} at "
             f"{format_state(spec_axes, land.space.fixed)}\n\n"
             f"Exhaustive sweep (run {land.run['id']}): {land.space.size()} points, {len(land.points)} verified, "
             f"{land.sweep_s:.1f} s of wall time. Optimum: "
-            f"{format_state(spec_axes, {n: best['params'][n] for n in names})} at {best['median_s'] * 1e3:.4g} ms.\n")
+            f"{format_state(spec_axes, {n: best['params'][n] for n in names})} at {best['median_s'] * 1e3:.4g} ms; "
+            f"points within 5 % of it: {near} of {len(land.points)}.\n")
     table = _markdown(["tool", "strategy", "evaluations to 5 % (median)", "% of exhaustive", "seconds to 5 % (median)",
-                       "reached"], rows)
+                       "reached", f"% of exhaustive, median over {robust} seeds" if robust else "-"], rows)
     tie_rows = [[i + 1, format_state(spec_axes, {n: t.cell["params"][n] for n in names}),
                  f"{t.cell['median_s'] * 1e3:.4g}", f"{t.ratio:.3f}", t.verdict] for i, t in enumerate(ties)]
     ties_md = _markdown(["#", "point", "median ms", "x fastest", "verdict"], tie_rows)
@@ -225,14 +231,18 @@ def _markdown(header: list[str], rows: list[list]) -> str:
     return "\n".join(lines)
 
 
-def run_study(land: Landscape, repeats: int, tolerance: float, workdir: Path) -> tuple[list[list], dict]:
+def run_study(land: Landscape, repeats: int, tolerance: float, workdir: Path,
+              robust: int = 0) -> tuple[list[list], dict]:
     size = len(land.points)
-    rows = [["exhaustive", "every point", size, "100 %", f"{land.sweep_s:.1f}", "-"]]
+    more = max(robust, repeats)
+    rows = [["exhaustive", "every point", size, "100 %", f"{land.sweep_s:.1f}", "-", "-"]]
     every: dict[str, list] = {}
-    for strategy in OUR_STRATEGIES:
-        runs = [replay_ours(land, strategy, seed, tolerance) for seed in range(repeats)]
-        every[f"gpgpu tune/{strategy}"] = runs
-        rows.append(_row("gpgpu tune (optuna)", strategy, summarise(runs, land), repeats))
+    for label, strategy in OUR_STRATEGIES:
+        runs = [replay_ours(land, strategy, seed, tolerance) for seed in range(more)]
+        every[f"gpgpu tune/{label}"] = runs
+        wide = summarise(runs, land)
+        rows.append(_row("gpgpu tune (optuna)", label, summarise(runs[:repeats], land), repeats)
+                    + [f"{100 * wide['share']:.0f} % ({wide['reached']}/{more})" if robust else "-"])
     cachefile = workdir / f"{land.study.workload}.json"
     tune_params, by_key = kernel_tuner_cache(land, cachefile)
     for strategy in KT_STRATEGIES:
@@ -240,10 +250,10 @@ def run_study(land: Landscape, repeats: int, tolerance: float, workdir: Path) ->
             runs = [replay_kernel_tuner(land, strategy, seed, tolerance, cachefile, tune_params, by_key)
                     for seed in range(repeats)]
         except Exception as exc:
-            rows.append(["Kernel Tuner", strategy, "-", "-", "-", f"failed: {type(exc).__name__}: {exc}"[:80]])
+            rows.append(["Kernel Tuner", strategy, "-", "-", "-", f"failed: {type(exc).__name__}: {exc}"[:80], "-"])
             continue
         every[f"kernel_tuner/{strategy}"] = runs
-        rows.append(_row("Kernel Tuner (simulation)", strategy, summarise(runs, land), repeats))
+        rows.append(_row("Kernel Tuner (simulation)", strategy, summarise(runs, land), repeats) + ["-"])
     return rows, every
 
 
@@ -258,17 +268,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="writes OUT.md and OUT.json")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--tolerance", type=float, default=0.05)
+    parser.add_argument("--robust", type=int, default=30,
+                        help="also replay gpgpu tune's strategies over this many seeds (a column of its own)")
     args = parser.parse_args(argv)
     sections, dump = [], {}
     with tempfile.TemporaryDirectory(prefix="kt-cache-") as tmp:
         for study in STUDIES:
             land = load_landscape(Path(args.db), study)
-            rows, every = run_study(land, args.repeats, args.tolerance, Path(tmp))
-            sections.append(study_tables(land, rows, tie_set(land.run["cells"])))
+            rows, every = run_study(land, args.repeats, args.tolerance, Path(tmp), args.robust)
+            sections.append(study_tables(land, rows, tie_set(land.run["cells"]), args.robust))
             dump[f"{study.workload}/{study.variant}"] = {"run": land.run["id"], "points": len(land.points),
                                                          "sweep_s": land.sweep_s, "repeats": every}
     text = (f"# Search efficiency on recorded landscapes (within {args.tolerance:.0%} of the exhaustive optimum, "
-            f"median over {args.repeats} seeds)\n\n" + "\n".join(sections))
+            f"median over {args.repeats} seeds)\n\n"
+            "Each study's latest exhaustive run in the database. configurations.md replays every search "
+            "configuration tried for issue 19 on more recordings; README.md says what `tpe` is.\n\n"
+            + "\n".join(sections))
     Path(args.out + ".md").write_text(text)
     Path(args.out + ".json").write_text(json.dumps(dump, indent=1, default=str))
     print(text)

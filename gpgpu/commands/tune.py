@@ -37,7 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, help="device slug or prefix (default: the first kernel device)")
     parser.add_argument("--budget", default=None, metavar="N|SECONDS",
                         help=f"{BUDGET_FORM}; default a quarter of the space")
-    parser.add_argument("--strategy", default=None, help=f"{', '.join(STRATEGIES)} (default tpe)")
+    parser.add_argument("--strategy", default=None,
+                        help=f"{', '.join(STRATEGIES)} (default tpe: optuna's TPE, a work-group shape seen as "
+                             "log2 width and log2 height)")
     parser.add_argument("--set", action="append", default=[], metavar="AXIS=V1,V2",
                         help="the values an axis takes (a list on a launch or memory axis is searched)")
     parser.add_argument("--seed", type=int, default=None, help=f"search and input seed (default {DEFAULT_SEED})")
