@@ -35,27 +35,21 @@ FAULTS = """
 variants = ["ok", "wrong", "raise"]
 n = [100, 1000]
 """
-SLOW = """
+QUICK_MEASURE = """
 [measure]
 budget_s = 0.01
 min_samples = 2
 max_samples = 2
 warmup = 0
 end_to_end_budget_s = 0.0
-
+"""  # two samples a cell, no warmup: these tests time nothing
+SLOW = QUICK_MEASURE + """
 [[faults]]
 variants = ["slow"]
 n = [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120]
 delay_ms = [400]
 """
-RESUMABLE = """
-[measure]
-budget_s = 0.01
-min_samples = 2
-max_samples = 2
-warmup = 0
-end_to_end_budget_s = 0.0
-
+RESUMABLE = QUICK_MEASURE + """
 [[reduce]]
 variants = ["library"]
 n = [1000, 4096]

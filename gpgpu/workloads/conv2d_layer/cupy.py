@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from gpgpu.workloads.conv2d_layer.geometry import shape_of, weights_matrix
 from gpgpu.workloads.conv2d_layer.numpy import Im2colLayer
+from gpgpu.workloads.shared.cupy_layer import layer_launch
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -13,20 +14,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     cp, s = device.cupy, shape_of(cell.p)
     with cp.cuda.Device(device.index):
         layer = Im2colLayer(s, cp.asarray(weights_matrix(inputs["w"], s.nhwc)), cp.asarray(inputs["b"]), xp=cp)
-        x = cp.asarray(inputs["x"])
-
-    def run() -> None:
-        with cp.cuda.Device(device.index):
-            layer(x)
-
-    def end_to_end() -> None:
-        with cp.cuda.Device(device.index):
-            layer(cp.asarray(inputs["x"]))
-            cp.asnumpy(layer.out)
-
-    return Launch(run=run, outputs=lambda: {"out": cp.asnumpy(layer.out)}, end_to_end=end_to_end,
-                  launch_shape={"call": "as_strided im2col, cupy.matmul (cuBLAS sgemm), bias and relu in place",
-                                "im2col_bytes": layer.cols.nbytes})
+    return layer_launch(device, layer, inputs["x"], lambda: layer.out, "out",
+                        {"call": "as_strided im2col, cupy.matmul (cuBLAS sgemm), bias and relu in place",
+                         "im2col_bytes": layer.cols.nbytes})
 
 
 IMPLEMENTATIONS = {"library": setup}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from gpgpu.workloads.mlp import layer_params
 from gpgpu.workloads.mlp.numpy import Forward
+from gpgpu.workloads.shared.cupy_layer import layer_launch
 from gpgpu.workloads.spec import Cell, Launch
 
 
@@ -14,20 +15,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     with cp.cuda.Device(device.index):
         layers = [(cp.asarray(w), cp.asarray(b)) for w, b in layer_params(inputs)]
         forward = Forward(layers, cell.p["batch"], xp=cp)
-        x = cp.asarray(inputs["x"])
-
-    def run() -> None:
-        with cp.cuda.Device(device.index):
-            forward(x)
-
-    def end_to_end() -> None:
-        with cp.cuda.Device(device.index):
-            forward(cp.asarray(inputs["x"]))
-            cp.asnumpy(forward.probs)
-
-    return Launch(run=run, outputs=lambda: {"p": cp.asnumpy(forward.probs)}, end_to_end=end_to_end,
-                  launch_shape={"call": "cupy.matmul per layer (cuBLAS sgemm), bias and relu in place, "
-                                        "float32 softmax"})
+    return layer_launch(device, forward, inputs["x"], lambda: forward.probs, "p",
+                        {"call": "cupy.matmul per layer (cuBLAS sgemm), bias and relu in place, float32 softmax"})
 
 
 IMPLEMENTATIONS = {"library": setup}
