@@ -34,7 +34,7 @@ MIB = 2**20
 EGL_HINT = "install libegl1 and libgl1-mesa-dri"
 TIMER_QUERY, TIMER_WALL = "gl-time-elapsed", "wall+glFinish"
 CALIBRATION_TARGET_S = 0.010
-PERSISTENT_MAPPING = "persistent-mapping"  # buffer.extra of a buffer mapped for good
+READBACK_CHUNK_BYTES = 64 * MIB  # the staging buffer's largest size (download streams through it)
 
 # GL enums moderngl does not export.
 GL_NO_ERROR = 0
@@ -240,6 +240,7 @@ class GLSLDevice(Device):
         self.gl = RawGL()
         self._open = True
         self._programs: dict[str, GLSLProgram] = {}
+        self._readback = None  # download()'s staging buffer, made on first use
         self.info = self._describe()
         self._query = None
         self._calibrate_timer()
@@ -497,17 +498,31 @@ class GLSLDevice(Device):
 
     @in_context
     def download(self, buffer, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
+        """Read a device buffer back through a staging buffer, never glGetBufferSubData on it.
+
+        NVIDIA's GL driver moves a buffer the host reads back from video to host memory (its
+        "copied/moved from VIDEO memory to HOST memory" performance message); every later shader
+        write to it then crosses PCIe. On the H100 that made GLSL blur and scan 5-10x slower than
+        OpenCL. Copying into a staging buffer first keeps the device buffer where the GPU wants
+        it, and streaming in chunks bounds the staging memory (and reads persistent mappings too,
+        which GL cannot map again to read)."""
         out = np.empty(shape, dtype=dtype) if out is None else out
         self.barrier()
-        if getattr(buffer, "extra", None) == PERSISTENT_MAPPING:
-            # mapped for writing for good: GL cannot map it again to read, so copy it out first
-            staged = self.ctx.buffer(reserve=max(out.nbytes, 4))
-            self.ctx.copy_buffer(staged, buffer, size=out.nbytes)
-            staged.read_into(out, size=out.nbytes)
-            staged.release()
-            return out
-        buffer.read_into(out, size=out.nbytes)
+        flat = out.reshape(-1).view(np.uint8)
+        for offset in range(0, out.nbytes, READBACK_CHUNK_BYTES):
+            size = min(READBACK_CHUNK_BYTES, out.nbytes - offset)
+            staged = self._staging(size)
+            self.ctx.copy_buffer(staged, buffer, size=size, read_offset=offset)
+            staged.read_into(flat[offset:offset + size], size=size)
         return out
+
+    def _staging(self, nbytes: int) -> Any:
+        """The device's one readback buffer, grown to at least `nbytes` (at most one chunk)."""
+        if self._readback is None or self._readback.size < nbytes:
+            if self._readback is not None:
+                self._readback.release()
+            self._readback = self.ctx.buffer(reserve=max(nbytes, 4), dynamic=True)
+        return self._readback
 
     @in_context
     def mapped_buffer(self, nbytes: int) -> tuple[Any, np.ndarray, int]:
@@ -526,7 +541,6 @@ class GLSLDevice(Device):
         pointer = gl.glMapBufferRange(GL_COPY_WRITE_BUFFER, 0, nbytes, flags)
         gl.glBindBuffer(GL_COPY_WRITE_BUFFER, 0)
         buffer = self.ctx.external_buffer(glo.value, nbytes)
-        buffer.extra = PERSISTENT_MAPPING
         self.check_error("glBufferStorage / glMapBufferRange of a mapped input")
         if not pointer:
             raise GpgpuError("glMapBufferRange returned NULL for a persistent mapping")
@@ -541,6 +555,7 @@ class GLSLDevice(Device):
 
     def close(self) -> None:
         self._programs.clear()
+        self._readback = None
         self.collect()
         self._open = False
         self.ctx.release()

@@ -16,7 +16,7 @@ import weakref
 
 import numpy as np
 
-from gpgpu.backends.glsl import GL_COPY_WRITE_BUFFER, PERSISTENT_MAPPING, RawGL
+from gpgpu.backends.glsl import GL_COPY_WRITE_BUFFER, RawGL
 from gpgpu.errors import GpgpuError, Skip
 from gpgpu.workloads.spec import Cell, Launch
 from gpgpu.workloads.transfer.launch import (
@@ -108,7 +108,6 @@ class Side:
         if not pointer:
             raise GpgpuError("glMapBufferRange returned NULL for a persistent mapping")
         buffer = self.ctx.external_buffer(glo.value, self.nbytes)
-        buffer.extra = PERSISTENT_MAPPING  # device.download copies it out before reading
         weakref.finalize(buffer, self.device.delete_buffer, glo.value)
         view = np.ctypeslib.as_array((ctypes.c_uint32 * self.count).from_address(pointer))
         return buffer, view
