@@ -94,22 +94,29 @@ def measure_one(cell: Cell, device, cache: "InputCache", config: MeasureConfig, 
 
 
 class InputCache:
-    """Inputs and their float64 reference depend only on the input axes, so consecutive cells of
-    one device (other variants, launch shapes) reuse them. Seeded per input state, so every
-    backend's worker draws the same inputs."""
+    """Inputs depend only on the input axes, and their float64 reference on the reference axes
+    (the input axes and any the reference reads besides, e.g. cloth's substeps), so consecutive
+    cells of one device (other variants, launch shapes) reuse them. Seeded per input state, so
+    every backend's worker draws the same inputs."""
 
     def __init__(self, seed: int):
         self.seed = seed
         self._key: tuple | None = None
-        self._value: tuple | None = None
+        self._inputs: tuple | None = None  # (inputs, seed)
+        self._reference_key: tuple | None = None
+        self._reference: dict | None = None
 
     def get(self, workload, cell: Cell) -> tuple[dict, dict, list[int]]:
-        state = tuple((k, cell.p[k]) for k in workload.input_axes)
-        key = (workload.name, state)
+        key = (workload.name, tuple((k, cell.p[k]) for k in workload.input_axes))
         if key != self._key:
             seed = [self.seed, zlib.crc32(repr(key).encode())]
-            self._key = self._value = None  # free the previous inputs before drawing new ones
-            inputs = workload.make_inputs(cell.p, np.random.default_rng(seed))
-            self._value = (inputs, workload.reference(cell.p, inputs), seed)
+            self._key = self._inputs = self._reference_key = self._reference = None  # free the old first
+            self._inputs = (workload.make_inputs(cell.p, np.random.default_rng(seed)), seed)
             self._key = key
-        return self._value
+        inputs, seed = self._inputs
+        reference_key = (workload.name, tuple((k, cell.p[k]) for k in workload.reference_axes))
+        if reference_key != self._reference_key:
+            self._reference_key, self._reference = None, None
+            self._reference = workload.reference(cell.p, inputs)
+            self._reference_key = reference_key
+        return inputs, self._reference, seed

@@ -183,7 +183,7 @@ class Workload:
 
     def __init__(self, name: str, description: str, axes: list[Axis], problem_axes: tuple[str, ...],
                  variants: list[Variant], input_axes: tuple[str, ...], readout: Readout | None = None,
-                 order: int = 100):
+                 order: int = 100, reference_axes: tuple[str, ...] = ()):
         self.name = name
         self.order = order  # place in tables and runs (lower first)
         self.description = description
@@ -191,10 +191,13 @@ class Workload:
         self.problem_axes = problem_axes  # swept by every variant
         self.variants = {v.name: v for v in variants}
         self.input_axes = input_axes  # the axes the inputs depend on (inputs are shared by cells)
+        # the axes the float64 reference reads beyond the inputs' (cloth's substeps): cells sharing
+        # inputs share a reference only where these agree too
+        self.reference_axes = input_axes + tuple(a for a in reference_axes if a not in input_axes)
         self.readout = readout or Readout()
         self.package: str | None = None  # where <backend>.py modules live; default: the spec's module
         self.measure: dict[str, Any] = {}  # stopping-rule overrides for this workload's cells
-        for axis in (*problem_axes, *input_axes, *(a for v in variants for a in v.axes), *self.readout.pivots):
+        for axis in (*problem_axes, *self.reference_axes, *(a for v in variants for a in v.axes), *self.readout.pivots):
             if axis not in self.axes:
                 raise ValueError(f"workload {name}: axis {axis!r} is used but not declared")
 
@@ -202,6 +205,7 @@ class Workload:
         """The spec as a stored run keeps it: axes with their roles, variants, readout."""
         return {"description": self.description, "axes": {n: a.summary() for n, a in self.axes.items()},
                 "problem_axes": list(self.problem_axes), "input_axes": list(self.input_axes),
+                "reference_axes": list(self.reference_axes),
                 "variants": {n: v.summary() for n, v in self.variants.items()},
                 "readout": self.readout.summary()}
 

@@ -255,6 +255,7 @@ WORKLOAD = Cloth(
     problem_axes=("dim", "substeps", "collider"),
     variants=VARIANTS,
     input_axes=("dim", "collider"),
+    reference_axes=("substeps",),  # the reference advances the inputs by the cell's substeps
     readout=Readout(pivots=("layout", "fusion", "launch"), table_pivot="layout", contrast="layout"),
     order=60,
 )

@@ -113,7 +113,9 @@ class SPH(Workload):
         return {"x": x, "v": v}
 
     def reference(self, params: dict, inputs: dict) -> dict:
-        return sph_model.reference_step(inputs["x"], inputs["v"], sph_model.model_for(params))
+        # the physics only: the grid's cell size and order are how a kernel searches, not what it computes
+        physics = sph_model.model_for({"n": params["n"], "scene": params["scene"]})
+        return sph_model.reference_step(inputs["x"], inputs["v"], physics)
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               context: dict | None = None) -> Check:
