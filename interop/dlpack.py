@@ -71,7 +71,10 @@ def read_element(array, index: int) -> np.float32:
     """One element as float32, through the array's own API."""
     if hasattr(array, "fill_"):  # wp.array: a one-element slice copied to the host
         return np.float32(array[index:index + 1].numpy()[0])
-    return np.float32(np.asarray(array[index]))  # numpy, jax (a device computation), cupy (.get)
+    element = array[index]
+    if hasattr(element, "get"):  # cupy: no implicit conversion to NumPy, .get() copies to the host
+        element = element.get()
+    return np.float32(np.asarray(element))  # numpy, jax (a device computation)
 
 
 def write_element(array, index: int, value: float) -> None:

@@ -16,11 +16,23 @@ SUFFIX = {np.dtype(np.uint8): ".png", np.dtype(np.float32): ".exr"}
 CHANNELS = ("R", "G", "B", "A")
 
 
+MISSING = "OpenImageIO is not installed (pip install 'gpgpu-bench[image]')"
+
+
+def missing() -> str | None:
+    """Why files cannot be written here (OpenImageIO absent), or None."""
+    try:
+        import OpenImageIO  # noqa: F401
+    except ImportError:
+        return MISSING
+    return None
+
+
 def _oiio():
     try:
         import OpenImageIO as oiio
     except ImportError:
-        raise RuntimeError("OpenImageIO is not installed (pip install 'gpgpu-bench[image]')") from None
+        raise RuntimeError(MISSING) from None
     return oiio
 
 

@@ -56,3 +56,26 @@ def test_conv2d_layer_cupy_path_matches_the_reference(layout, kernel):
 def test_mlp_cupy_path_matches_the_reference(batch):
     verdict = run_cupy_path(library_cell("mlp", batch=batch))
     assert verdict.ok, verdict.detail
+
+
+class DeviceOnlyArray:
+    """A CuPy-like array: no implicit conversion to NumPy (CuPy raises TypeError), .get() copies."""
+
+    def __init__(self, values):
+        self.values = np.asarray(values, np.float32)
+
+    def __getitem__(self, index):
+        return DeviceOnlyArray(self.values[index])
+
+    def get(self):
+        return self.values.copy()
+
+    def __array__(self, *args, **kwargs):
+        raise TypeError("Implicit conversion to a NumPy array is not allowed. Please use `.get()`")
+
+
+def test_the_mutation_probe_reads_a_cupy_element_through_get():
+    """The H100's verify failed every warp-cupy cell: read_element converted implicitly."""
+    from interop.dlpack import read_element
+
+    assert read_element(DeviceOnlyArray([1.0, 2.5, 3.0]), 1) == np.float32(2.5)

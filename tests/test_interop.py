@@ -117,6 +117,22 @@ def test_paths_not_offered_here_skip_with_the_right_reason():
         assert got["status"] == "skipped" and "OpenCL's" in got["reason"]
 
 
+def test_without_openimageio_the_file_paths_skip_with_that_reason(monkeypatch):
+    """A machine without OpenImageIO (the GPU box's bundle) skips the cells that end in a file."""
+    from interop import files
+
+    monkeypatch.setattr(files, "missing", lambda: files.MISSING)
+    image_cells = list(owned_cells("image"))[:1]
+    pipeline_cells = [("particles-gl-vbo", s) for s in (devices_of("opencl") + devices_of("warp"))[:1]]
+    assert image_cells and pipeline_cells
+    for variant, slug in image_cells:
+        got = measured(variant, slug, n=1000, pixel="rgba8")
+        assert got["status"] == "skipped" and "OpenImageIO is not installed" in got["reason"]
+    for variant, slug in pipeline_cells:
+        got = measured(variant, slug, n=256, strategy="staged", stage="frame", frame=64)
+        assert got["status"] == "skipped" and "OpenImageIO is not installed" in got["reason"]
+
+
 @pytest.mark.parametrize("variant, slug", list(owned_cells("image")))
 @pytest.mark.parametrize("pixel", ["rgba8", "rgba32f"])
 def test_an_image_survives_the_device_and_a_file(variant, slug, pixel):

@@ -24,6 +24,9 @@ def file_round_trip(pixels: np.ndarray) -> np.ndarray:
 
 def image_launch(cell: Cell, pixels: np.ndarray, out: np.ndarray, run: Callable[[], Any],
                  synchronize: Callable[[], None]) -> Launch:
+    if files.missing():  # the file round trip is half of what the cell checks
+        raise Skip(f"the image paths end in a file: {files.missing()}")
+
     def outputs() -> dict[str, np.ndarray]:
         synchronize()
         return {"device": out.copy(), "file": file_round_trip(out)}

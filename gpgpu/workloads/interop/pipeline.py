@@ -198,6 +198,8 @@ class Pipeline:
 
 
 def pipeline_launch(cell: Cell, device, inputs) -> Launch:
+    if files.missing():  # each frame's check reads its PNG back
+        raise Skip(f"the pipeline writes its frames as PNGs: {files.missing()}")
     pipe = Pipeline(cell, device, inputs)
     run = pipe.run_for(cell.p["stage"])
     if pipe.queue is not None and cell.p["stage"] != "step":
