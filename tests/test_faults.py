@@ -96,3 +96,22 @@ def test_an_interrupted_run_resumes_its_own_plan(tmp_path):
     assert all(status == "verified" for _, status, _ in final)
     with sqlite3.connect(db) as con:
         assert con.execute("SELECT count(*), max(status) FROM runs").fetchone() == (1, "complete")
+
+
+def test_a_launch_cuda_refuses_for_its_registers_is_skipped_with_the_reason():
+    """On the H100 Warp's read ceiling at 1024 threads a block raised CUDA error 701 (too many
+    resources requested): a shape the device cannot take, skipped as an over-limit shape is."""
+    from gpgpu.backends.warp import WarpDevice
+    from gpgpu.harness.measure import _failed_or_unlaunchable
+
+    cuda = object.__new__(WarpDevice)
+    cuda.is_cuda = True
+    refused = RuntimeError("Error launching kernel: ceiling_read on device cuda:0: Warp CUDA error 701: "
+                           "too many resources requested for launch")
+    got = _failed_or_unlaunchable({"timer": "t"}, cuda, refused)
+    assert got["status"] == "skipped" and "CUDA error 701" in got["reason"]
+    other = _failed_or_unlaunchable({"timer": "t"}, cuda, RuntimeError("Warp CUDA error 700: illegal address"))
+    assert other["status"] == "failed" and "error 700" in other["reason"]
+    cpu = object.__new__(WarpDevice)
+    cpu.is_cuda = False
+    assert _failed_or_unlaunchable({"timer": "t"}, cpu, refused)["status"] == "failed"

@@ -89,6 +89,11 @@ class Device:
     def close(self) -> None:
         """Release the context; the default has nothing to release."""
 
+    def unlaunchable(self, error: BaseException) -> str | None:
+        """Why a launch that raised `error` is one this device cannot take at all (a skip with
+        that reason, as a launch shape over a limit is), or None for a real failure."""
+        return None
+
     def reuse(self, key: tuple, make: Callable[[], Any], keep: int = 3) -> Any:
         """Device memory shared by consecutive cells, made once (untimed setup): the ceilings'
         working set is gigabytes on a CPU, where first-touching it costs seconds per cell."""

@@ -211,6 +211,16 @@ class WarpDevice(Device):
         return launcher(kernel, dim=dim, inputs=list(inputs), device=self.dev,
                         block_dim=block_dim, record_cmd=True)
 
+    def unlaunchable(self, error: BaseException) -> str | None:
+        """CUDA error 701: the kernel needs more registers (or shared memory) per thread than a
+        block of this size can have. Warp gives no occupancy query before the launch (OpenCL's
+        CL_KERNEL_WORK_GROUP_SIZE), so the refused launch is the test; the context stays usable."""
+        text = str(error)
+        if self.is_cuda and ("error 701" in text or "too many resources requested" in text):
+            return ("the kernel needs more registers than a block of this size has on this GPU "
+                    "(CUDA error 701: too many resources requested for launch)")
+        return None
+
     # ---- timing ------------------------------------------------------------------------
     def time(self, run: Callable[[], Any]) -> float:
         if not self.is_cuda:

@@ -50,13 +50,22 @@ def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dic
         return {**record, "status": "failed", "reason": str(exc),
                 "error": {"build_log": exc.log, "options": exc.options, "source": exc.source_path}}
     except Exception as exc:  # a driver or setup error is this cell's failure, not the run's
-        return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+        return _failed_or_unlaunchable(record, device, exc)
     try:
         return {**record, **_verify_and_time(cell, workload, device, launch, inputs, reference, config, sampler)}
     except Skip as skip:
         return {**record, "status": "skipped", "reason": skip.reason}
     except Exception as exc:
-        return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+        return _failed_or_unlaunchable(record, device, exc)
+
+
+def _failed_or_unlaunchable(record: dict, device, exc: Exception) -> dict[str, Any]:
+    """A launch the device refuses outright (Device.unlaunchable) is skipped with its reason; any
+    other error fails the cell, with its trace."""
+    reason = device.unlaunchable(exc) if hasattr(device, "unlaunchable") else None
+    if reason:
+        return {**record, "status": "skipped", "reason": reason}
+    return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
 
 
 def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config, sampler=None) -> dict:

@@ -11,11 +11,25 @@ import math
 import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
+from gpgpu.errors import Skip
+from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.gemm.geometry import own_traffic, plan
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNELS = "gemm/gemm_warp.py"
 TILE_BLOCK_DIM = 128  # threads of a tile-api block on CUDA (Warp's GEMM benchmarks use 64 to 256)
+
+
+def check_tile_launch(pl, block_dim: int, info) -> None:
+    """A tile-api block is TILE_BLOCK_DIM threads sharing the tiles, whatever the tile's size (the
+    plan's work-group, tile / block outputs, is the SIMT ladder's shape, not this one's): the block
+    must fit the CUDA limit and one A and one B tile the shared memory."""
+    require_local_size(block_dim, info.max_work_group_size, "Warp's CUDA block limit")
+    per_element = pl.element + (4 if pl.half else 0)  # half tiles also get float32 copies (tile_astype)
+    tiles = per_element * (pl.tm + pl.tn) * pl.tk
+    if info.local_mem_bytes and tiles > info.local_mem_bytes:
+        raise Skip(f"tile={pl.tm}x{pl.tn}x{pl.tk} needs {tiles} bytes of shared memory for its A and B tiles; "
+                   f"the device has {info.local_mem_bytes}")
 
 
 class Layer:
@@ -45,8 +59,7 @@ class Layer:
         if variant == "tile-api":
             self.block_dim = device.effective_block_dim(TILE_BLOCK_DIM)
             if device.info.kind != "cpu":
-                pl.check_launch(device.info.max_work_group_size, None, device.info.local_mem_bytes,
-                             "Warp's CUDA block limit")
+                check_tile_launch(pl, self.block_dim, device.info)
             kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk, pl.storage)
             self.dim, self.api = [*reversed(pl.groups)], "wp.launch_tiled + tile_load / tile_matmul / tile_store"
             return device.launch(kernel, self.dim, [*args, math.ceil(pl.k / pl.tk)], block_dim=self.block_dim,
