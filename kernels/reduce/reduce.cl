@@ -2,10 +2,14 @@
 // Injected by the harness (-D): OP (0 sum, 1 min, 2 max, 3 dot), LOCAL_SIZE, ITEMS_PER_THREAD,
 // ACCESS_CONTIGUOUS (0 grid-stride, 1 one chunk per work-item), FINISH_ATOMIC (0 / 1),
 // USE_SUBGROUPS (0 none, 1 cl_khr_subgroups, 2 NVIDIA inline-PTX warp shuffle), VECTOR_WIDTH,
-// LOCAL_EXTRA_WORDS (reduce_tree's pad: floats of local memory a group reserves beyond its scratch).
+// LOCAL_EXTRA_WORDS (reduce_tree's pad: floats of local memory a group reserves beyond its scratch),
+// NV_FLOAT_ATOMICS (1 on NVIDIA: float atomic adds by inline PTX).
 
 #ifndef LOCAL_EXTRA_WORDS
 #define LOCAL_EXTRA_WORDS 0
+#endif
+#ifndef NV_FLOAT_ATOMICS
+#define NV_FLOAT_ATOMICS 0
 #endif
 
 #if OP == 0
@@ -37,6 +41,15 @@
 #define TREE_TOP (LOCAL_SIZE <= 32 ? 32 : LOCAL_SIZE <= 64 ? 64 : LOCAL_SIZE <= 128 ? 128 : \
                   LOCAL_SIZE <= 256 ? 256 : LOCAL_SIZE <= 512 ? 512 : 1024)
 
+#if NV_FLOAT_ATOMICS && (OP == 0 || OP == 3)
+// NVIDIA's OpenCL has no float atomics, but its GPUs add floats in L2: atom.global.add.f32 by inline
+// PTX (the host defines NV_FLOAT_ATOMICS on NVIDIA only). The compare-and-swap loop below made a
+// million work-items fight over one word: reduce/atomic sum at 2^20 ran past 120 s on an H100.
+inline void atomic_combine(volatile __global float* target, float value) {
+    float previous;
+    asm volatile("atom.global.add.f32 %0, [%1], %2;" : "=f"(previous) : "l"(target), "f"(value) : "memory");
+}
+#else
 // OpenCL 1.2 has no float atomics: a compare-and-swap loop over the float's bits.
 inline void atomic_combine(volatile __global float* target, float value) {
     union { unsigned int u; float f; } seen, wanted;
@@ -49,6 +62,7 @@ inline void atomic_combine(volatile __global float* target, float value) {
         seen.u = old;
     }
 }
+#endif
 
 // The elements past the last whole vector (n not a multiple of the width): work-item 0 adds them.
 inline float scalar_tail(const __global float* x, const __global float* y, float value, size_t from,

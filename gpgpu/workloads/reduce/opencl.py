@@ -33,6 +33,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     use_subgroups = subgroup_mode(cell, device, pl) if cell.variant == "subgroup" else 0
     require_local_size(pl.local_size, info.max_work_group_size, "the device's max work-group size")
     options = defines(cell, pl, use_subgroups)
+    if device.is_nvidia and (cell.variant == "atomic" or p.get("finish") == "atomic"):
+        options["NV_FLOAT_ATOMICS"] = 1  # hardware float adds, not a compare-and-swap loop
     if cell.variant == "tree-local":  # scratch[LOCAL_SIZE] plus the local_extra pad, against the device
         require_local_memory(cell, 4 * pl.local_size, info.local_mem_bytes, "CL_DEVICE_LOCAL_MEM_SIZE")
         if local_extra_words(cell):
