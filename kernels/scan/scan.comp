@@ -186,8 +186,9 @@ shared T exclusive;
 #define FLAG_AGGREGATE 1u
 #define FLAG_PREFIX 2u
 
-// A walk that has not found a prefix after 2^32 polls poisons the block's result instead of
-// passing for one. (llvmpipe ends every loop after 65535 iterations, nested ones included, which
+// A walk that has not found a prefix after 2^31 polls poisons the block's result instead of
+// passing for one (2^31, not 2^32 - 1: NVIDIA's GLSL compiler reads a 0xFFFFFFFF bound as a
+// negative trip count and refuses the shader). (llvmpipe ends every loop after 65535 iterations, nested ones included, which
 // is why the host does not run this entry there.)
 #if DATA_UINT
 #define POISON 0xFFFFFFFFu
@@ -208,7 +209,7 @@ T look_back(uint block, T aggregate) {
     T before = ZERO;
     uint j = block - 1u;
     bool found = false;
-    for (uint polls = 0u; polls < 0xFFFFFFFFu && !found; ++polls) {
+    for (uint polls = 0u; polls < 0x7FFFFFFFu && !found; ++polls) {
         uint flag = atomicOr(state[1u + j], 0u);
         if (flag == 0u) continue;  // that block has started but not published: wait for it
         memoryBarrierBuffer();
