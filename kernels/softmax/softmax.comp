@@ -38,35 +38,36 @@ uint flat_group() { return gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupI
 shared float s_max[LOCAL_SIZE];
 shared float s_sum[LOCAL_SIZE];
 #else
-shared float scratch[LOCAL_SIZE];
+// The max tree and the sum tree each have their own array. Sharing one (as softmax.cl does, with a
+// barrier after reading the max) gave wrong row sums on NVIDIA's GL driver at local_size=64 and 1000
+// columns while the online variant, whose two arrays are never reused, verified: no array is
+// written again here once it has been read.
+shared float s_max[LOCAL_SIZE];
+shared float s_sum[LOCAL_SIZE];
 
-// Trees over the group's values (sequential addressing); every invocation gets the result, and the
-// closing barrier frees the scratch for the next tree. The partner index is clamped: llvmpipe runs
-// invocations as SIMD lanes and loads it even where the guard is false.
+// Trees over the group's values (sequential addressing); every invocation gets the result. The
+// partner index is clamped: llvmpipe runs invocations as SIMD lanes and loads it even where the
+// guard is false.
 float group_max(float value, uint lid) {
-    scratch[lid] = value;
+    s_max[lid] = value;
     barrier();
     for (uint stride = uint(TREE_TOP) / 2u; stride > 0u; stride >>= 1) {
         uint other = min(lid + stride, uint(LOCAL_SIZE - 1));
-        if (lid < stride && lid + stride < uint(LOCAL_SIZE)) scratch[lid] = max(scratch[lid], scratch[other]);
+        if (lid < stride && lid + stride < uint(LOCAL_SIZE)) s_max[lid] = max(s_max[lid], s_max[other]);
         barrier();
     }
-    float result = scratch[0];
-    barrier();
-    return result;
+    return s_max[0];
 }
 
 float group_sum(float value, uint lid) {
-    scratch[lid] = value;
+    s_sum[lid] = value;
     barrier();
     for (uint stride = uint(TREE_TOP) / 2u; stride > 0u; stride >>= 1) {
         uint other = min(lid + stride, uint(LOCAL_SIZE - 1));
-        if (lid < stride && lid + stride < uint(LOCAL_SIZE)) scratch[lid] += scratch[other];
+        if (lid < stride && lid + stride < uint(LOCAL_SIZE)) s_sum[lid] += s_sum[other];
         barrier();
     }
-    float result = scratch[0];
-    barrier();
-    return result;
+    return s_sum[0];
 }
 #endif
 

@@ -84,8 +84,9 @@ def defines(pl: Plan) -> dict[str, int]:
             "ROW_PER_GROUP": int(pl.mapping == GROUP)}
 
 
-def local_bytes(pl: Plan) -> int:
-    """The merge tree's scratch: one float (max, sum) or two (online pairs) per work-item."""
+def local_bytes(pl: Plan, two_arrays: bool = False) -> int:
+    """The merge tree's scratch: one float (max, sum) or two (online pairs) per work-item;
+    `two_arrays`: the max and the sum tree each with its own (softmax.comp's three-pass)."""
     if pl.mapping == ITEM:
         return 0
-    return 4 * pl.local_size * (2 if pl.online else 1)
+    return 4 * pl.local_size * (2 if pl.online or two_arrays else 1)

@@ -23,7 +23,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     require_local_size(pl.local_size, info.max_work_item_sizes[0], "GL_MAX_COMPUTE_WORK_GROUP_SIZE.x")
     device.require_loop(pl.loop_trips, "a work-item's passes over its share of the row")
     grid = device.grid(pl.groups)  # a launch the device cannot take is a skip, here
-    shared = local_bytes(pl)
+    shared = local_bytes(pl, two_arrays=True)
     program = device.build(KERNEL_FILE, defines(pl), shared)
 
     x = device.input_buffer(x_host, cell.p["host_memory"])
