@@ -3,7 +3,7 @@
 #     bash benchmarks/gpu-box/run.sh [--deadline S] STEP...
 # STEP is `verify` (every variant of every workload, once, on the GPU devices; `verify:warp` on one
 # backend's, for a backend that arrived later), `devices`, or a
-# matrix file (gpu-headline, gpu, ..., or a path) to run with --resume.
+# matrix file (gpu-bars, gpu-headline, gpu, ..., or a path) to run with --resume.
 # Everything runs under one deadline (default 540 s, inside the box's 10-minute limit per command):
 # a matrix gets SIGINT at the deadline, which the harness turns into "interrupted, cells kept".
 # Whatever happened, the databases, the logs and `gpgpu devices` end up in $OUT, so every call
@@ -20,7 +20,7 @@ while [ $# -gt 0 ]; do
     *) steps+=("$1"); shift ;;
   esac
 done
-[ ${#steps[@]} -gt 0 ] || steps=(devices gpu-headline verify)
+[ ${#steps[@]} -gt 0 ] || steps=(devices gpu-bars verify)
 start=$(date +%s)
 out=${OUT:-/tmp/gpu-box/out}
 state=/tmp/gpu-box
