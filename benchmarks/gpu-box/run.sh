@@ -2,7 +2,7 @@
 # The one job the GPU box runs (see README "On the GPU box"). From the project root there:
 #     bash benchmarks/gpu-box/run.sh [--deadline S] STEP...
 # STEP is `verify` (every variant of every workload, once, on the GPU devices; `verify:warp` on one
-# backend's, for a backend that arrived later), `devices`, or a
+# backend's, for a backend that arrived later), `devices`, `gl-residency` (gl_residency.py), or a
 # matrix file (gpu-bars, gpu-headline, gpu, ..., or a path) to run with --resume.
 # Everything runs under one deadline (default 540 s, inside the box's 10-minute limit per command):
 # a matrix gets SIGINT at the deadline, which the harness turns into "interrupted, cells kept".
@@ -67,6 +67,11 @@ for step in "${steps[@]}"; do
   if [ "$left" -lt 20 ]; then echo "gpu-box: deadline reached before $step"; break; fi
   case "$step" in
     devices) cat "$out/devices.txt" ;;
+    gl-residency)  # where NVIDIA's GL keeps a shader's buffers (see the script's docstring)
+      echo "gpu-box: gl-residency (${left} s left)"
+      timeout -s INT -k 10 "$left" python3 benchmarks/gpu-box/gl_residency.py --out "$out/gl-residency.json" \
+        > "$out/gl-residency.txt" 2>&1
+      echo "gpu-box: gl-residency exit $?"; cat "$out/gl-residency.txt" ;;
     verify|verify:*)
       only=(); name=verify
       if [ "$step" != verify ]; then only=(--backend "${step#verify:}"); name=verify-${step#verify:}; fi

@@ -498,14 +498,14 @@ class GLSLDevice(Device):
 
     @in_context
     def download(self, buffer, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
-        """Read a device buffer back through a staging buffer, never glGetBufferSubData on it.
+        """Read a device buffer back through a staging buffer, never mapping it for reading.
 
-        NVIDIA's GL driver moves a buffer the host reads back from video to host memory (its
-        "copied/moved from VIDEO memory to HOST memory" performance message); every later shader
-        write to it then crosses PCIe. On the H100 that made GLSL blur and scan 5-10x slower than
-        OpenCL. Copying into a staging buffer first keeps the device buffer where the GPU wants
-        it, and streaming in chunks bounds the staging memory (and reads persistent mappings too,
-        which GL cannot map again to read)."""
+        moderngl's read_into maps a buffer with GL_MAP_READ_BIT, and NVIDIA's GL driver may move a
+        buffer the host maps for reading from video to host memory (its "copied/moved from VIDEO
+        memory to HOST memory" performance message), after which shader accesses cross PCIe.
+        Only the staging buffer is mapped; streaming in chunks bounds its size (and reads
+        persistent mappings too, which GL cannot map again to read). Whether this is what kept
+        GLSL blur slow on the H100 is what benchmarks/gpu-box/gl_residency.py asks the box."""
         out = np.empty(shape, dtype=dtype) if out is None else out
         self.barrier()
         flat = out.reshape(-1).view(np.uint8)
