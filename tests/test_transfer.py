@@ -157,3 +157,25 @@ def test_pattern_is_a_bijection_of_the_index_and_sizes_are_words():
     assert np.unique(words).size == words.size and words.ctypes.data % 64 == 0
     assert np.array_equal(pattern_words(10, 7, first=5), words[5:15])
     assert "4-byte words" in W.invalid(cell_for("numpy:cpu", "library", bytes=4098))
+
+
+def test_a_host_timed_move_is_timed_by_the_wall_clock():
+    """GL_TIME_ELAPSED does not see the host's part of an upload (on the H100 uploads read up to
+    52 TB/s): a host-timed move is timed by the wall clock around it and a synchronize."""
+    import time as clock
+    import types
+
+    from gpgpu.harness.measure import launch_clock
+    from gpgpu.workloads.spec import Launch
+    from gpgpu.workloads.transfer.launch import Move, best_time
+
+    def blind_timer(run):  # a device timer that sees none of the host's work
+        run()
+        return 0.0
+
+    device = types.SimpleNamespace(time=blind_timer, synchronize=lambda: None)
+    move = Move(run=lambda: clock.sleep(0.003), arrived=lambda: None, calls="a host copy")
+    assert best_time(device, move) == 0.0
+    assert best_time(device, move, host_timed=True) >= 0.003
+    assert launch_clock(device, Launch(run=move.run, outputs=dict))(move.run) == 0.0
+    assert launch_clock(device, Launch(run=move.run, outputs=dict, host_timed=True))(move.run) >= 0.003

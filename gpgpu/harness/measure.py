@@ -7,12 +7,15 @@ import statistics
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
+from gpgpu.backends.base import wall_time
 from gpgpu.errors import KernelBuildError, Skip
 from gpgpu.harness.stats import Stats
 from gpgpu.workloads.common import unavailable_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Workload
+
+WALL_TIMER = "wall+sync"  # a host-timed launch's timer (Launch.host_timed)
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,8 @@ def measure(cell: Cell, workload: Workload, device, inputs: dict, reference: dic
                 "error": {"build_log": exc.log, "options": exc.options, "source": exc.source_path}}
     except Exception as exc:  # a driver or setup error is this cell's failure, not the run's
         return _failed_or_unlaunchable(record, device, exc)
+    if launch.host_timed:
+        record["timer"] = WALL_TIMER
     try:
         return {**record, **_verify_and_time(cell, workload, device, launch, inputs, reference, config, sampler)}
     except Skip as skip:
@@ -94,7 +99,7 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
         return {**out, "status": "failed", "reason": f"verification failed after timing: {after.detail}"}
     if launch.end_to_end is not None:
         e2e = _time_end_to_end(device, launch, config)
-        out["end_to_end"] = {"samples": e2e, "stats": Stats.from_samples(e2e).as_dict(), "timer": "wall+sync"}
+        out["end_to_end"] = {"samples": e2e, "stats": Stats.from_samples(e2e).as_dict(), "timer": WALL_TIMER}
         below = end_to_end_below_kernel(out["stats"]["median"], out["end_to_end"]["stats"]["median"])
         if below:
             out["end_to_end"]["below_kernel"] = below
@@ -136,16 +141,24 @@ def _time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[fl
     device.synchronize()
     samples: list[float] = []
     walls: list[float] = []
+    clock = launch_clock(device, launch)
     start = time.perf_counter()
     while len(samples) < config.max_samples:
         if launch.reset:
             launch.reset()  # untimed: the device timer covers `run` only
         before = time.perf_counter()
-        samples.append(device.time(launch.run))
+        samples.append(clock(launch.run))
         walls.append(time.perf_counter() - before)
         if _should_stop(samples, time.perf_counter() - start, config):
             break
     return samples, walls
+
+
+def launch_clock(device, launch: Launch) -> Callable[[Callable[[], Any]], float]:
+    """The device timer, or the wall clock around run + synchronize for a host-timed launch."""
+    if launch.host_timed:
+        return lambda run: wall_time(run, device.synchronize)
+    return device.time
 
 
 def _should_stop(samples: list[float], elapsed: float, config: MeasureConfig) -> bool:

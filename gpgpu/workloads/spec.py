@@ -49,6 +49,8 @@ class Launch:
     launch_shape:  how it was launched, stored with the cell (grid, group, dispatch, library call).
     check_context: what the workload's check needs to know that the cell alone does not say (the
                    longest serial chain of additions where a backend adds its own, say).
+    host_timed:    time `run` by the wall clock around it and a synchronize, not the device timer:
+                   for work on the host the device timer cannot see (GL's upload calls on a GPU).
     """
 
     run: Callable[[], Any]
@@ -59,6 +61,7 @@ class Launch:
     occupancy: dict[str, Any] = field(default_factory=dict)
     launch_shape: dict[str, Any] = field(default_factory=dict)
     check_context: dict[str, Any] = field(default_factory=dict)
+    host_timed: bool = False
 
 
 @dataclass(frozen=True)

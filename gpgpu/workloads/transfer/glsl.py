@@ -3,9 +3,10 @@ glGetBufferSubData from pageable memory, glMapBufferRange per transfer, a glBuff
 mapped once (persistent, coherent), and the overlap pipeline with fences (kernels/transfer/transfer.comp).
 
 The device's timer on llvmpipe is wall clock around glFinish (the host's memcpy through a mapping
-is inside it); where GL_TIME_ELAPSED is trusted (an NVIDIA GPU) a memcpy through a persistent
-mapping is host work the query does not see, and such a cell reads as no transfer (zero_copy):
-the GPU reads that memory over the link when a shader uses it.
+is inside it). Where the device timer is GL_TIME_ELAPSED (a GPU), a bandwidth cell is host-timed
+instead (wall clock around the move and glFinish): the query does not see the host's part of
+glBufferSubData or of a memcpy into a mapping, and on the H100 it made uploads read 1.6 to
+52 TB/s, far above PCIe. A figure still above the cap reads as no transfer (zero_copy).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import weakref
 
 import numpy as np
 
-from gpgpu.backends.glsl import GL_COPY_WRITE_BUFFER, RawGL
+from gpgpu.backends.glsl import GL_COPY_WRITE_BUFFER, TIMER_QUERY, RawGL
 from gpgpu.errors import GpgpuError, Skip
 from gpgpu.workloads.spec import Cell, Launch
 from gpgpu.workloads.transfer.launch import (
@@ -140,8 +141,10 @@ def bandwidth(cell: Cell, device, inputs: dict) -> Launch:
     side = Side(device, cell, inputs)
     move = {"pageable": pageable, "mapped": mapped, "persistent": persistent}[strategy](side, direction)
     move.keep = side
-    return transfer_launch(cell, device, move, api="glsl", strategy=strategy, direction=direction,
-                           blocking=cell.p["blocking"])
+    # GL_TIME_ELAPSED sees only the GPU's part of a transfer: on the H100 uploads read up to 52 TB/s
+    host_timed = info.timer == TIMER_QUERY
+    return transfer_launch(cell, device, move, host_timed=host_timed, api="glsl", strategy=strategy,
+                           direction=direction, blocking=cell.p["blocking"])
 
 
 NO_NONBLOCKING = {

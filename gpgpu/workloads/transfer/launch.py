@@ -9,6 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from gpgpu.backends.base import wall_time
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import aligned_empty
 from gpgpu.workloads.spec import Cell, Launch, Traffic
@@ -57,29 +58,33 @@ def poisoned(count: int) -> np.ndarray:
     return out
 
 
-def best_time(device, move: Move, runs: int = PROBE_RUNS) -> float:
-    """The fastest of `runs` device-timer runs after one warm-up (interference only slows a run)."""
+def best_time(device, move: Move, runs: int = PROBE_RUNS, host_timed: bool = False) -> float:
+    """The fastest of `runs` timed runs after one warm-up (interference only slows a run): the
+    device timer, or the wall clock around run + synchronize where `host_timed`."""
+    clock = (lambda run: wall_time(run, device.synchronize)) if host_timed else device.time
     best = math.inf
     for _ in range(runs + 1):
         if move.reset:
             move.reset()
-        best = min(best, device.time(move.run))
+        best = min(best, clock(move.run))
         device.synchronize()
     return best
 
 
-def transfer_launch(cell: Cell, device, move: Move, cap: Cap | None = None, **shape: Any) -> Launch:
+def transfer_launch(cell: Cell, device, move: Move, cap: Cap | None = None, host_timed: bool = False,
+                    **shape: Any) -> Launch:
     """The Launch of a bandwidth or unified cell: `move` timed, its probe judged against the cap
-    (launch_shape["zero_copy"] where the figure is above it: no data crossed)."""
+    (launch_shape["zero_copy"] where the figure is above it: no data crossed). `host_timed`: the
+    move is host work the device timer does not see (Launch.host_timed)."""
     nbytes = cell.p["bytes"]
     cap = cap or cap_for(device.info, nbytes)
-    verdict = judge(nbytes, best_time(device, move), cap)
+    verdict = judge(nbytes, best_time(device, move, host_timed=host_timed), cap)
     launch_shape = {"calls": move.calls, "bytes": nbytes, "working_set_bytes": 2 * nbytes,
                     "moves_data": move.moves_data, "cap": cap.as_dict(), "probe": verdict.as_dict(),
                     "zero_copy": verdict.zero_copy, **shape}
     return Launch(run=move.run, outputs=lambda: {"data": move.arrived()}, reset=move.reset,
                   own_traffic=None if move.moves_data else Traffic(0, 0, kind="copy"),
-                  launch_shape=launch_shape)
+                  launch_shape={**launch_shape, "host_timed": host_timed}, host_timed=host_timed)
 
 
 def overlap_launch(cell: Cell, device, schedules: dict[str, Move], **shape: Any) -> Launch:
