@@ -105,7 +105,8 @@ def test_check_rejects_wrong_models():
     top = right[0].argmax()
     swapped[0, [top, (top + 1) % 10]] = swapped[0, [(top + 1) % 10, top]]  # a prediction flipped
     perturbed = right.copy()
-    perturbed[5, 3] += 1e-4
+    # past its own bound whatever right[5, 3] errs (a fixed 1e-4 was inside it for some draws)
+    perturbed[5, 3] += 3 * ref["tol"][5, 3]
     unwritten = right.copy()
     unwritten[63] = np.nan
     logits = np.log(right)  # unnormalised: the softmax left out
