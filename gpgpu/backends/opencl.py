@@ -106,6 +106,9 @@ class OpenCLDevice(Device):
         self.ctx = cl.Context([dev])
         self.queue = cl.CommandQueue(self.ctx, dev, properties=cl.command_queue_properties.PROFILING_ENABLE)
         self.is_nvidia = "nvidia" in platform.name.lower()
+        # PoCL keeps its own kernel cache, and asking it for a program's binaries makes it compile
+        # every kernel of the program first (4.7 s of a 5.2 s cold reduce cell): no binary cache there
+        self.binary_cache = "portable computing language" not in platform.name.lower()
         self._programs: dict[str, BuiltProgram] = {}
         self.info = self._describe()
 
@@ -181,7 +184,8 @@ class OpenCLDevice(Device):
         key = source_hash(source, defines, self.info.fingerprint() + " ".join(options))
         if key in self._programs:
             return self._programs[key]
-        built = self._load_cached(key, kernel, options) or self._compile(key, source, kernel, options)
+        cached = self._load_cached(key, kernel, options) if self.binary_cache else None
+        built = cached or self._compile(key, source, kernel, options)
         self._programs[key] = built
         return built
 
@@ -205,6 +209,8 @@ class OpenCLDevice(Device):
             raise KernelBuildError(str(kernelsrc.path(kernel)), options, str(exc)) from None
         log = program.get_build_info(self.dev, cl.program_build_info.LOG) or ""
         registers = parse_nv_registers(log)
+        if not self.binary_cache:
+            return BuiltProgram(program, str(kernelsrc.path(kernel)), options, registers)
         try:
             (cache_dir("opencl") / f"{key}.bin").write_bytes(program.binaries[0])
             (cache_dir("opencl") / f"{key}.json").write_text(json.dumps({"registers": registers}))
