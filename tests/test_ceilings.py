@@ -38,6 +38,18 @@ def run_with(*cells) -> dict:
 CURVE = [ceiling_cell("read", 2**15, 300.0), ceiling_cell("read", 2**21, 150.0), ceiling_cell("read", 2**31, 25.0)]
 
 
+def test_a_transfer_is_judged_by_its_cap_not_by_the_kernel_roof():
+    """On llvmpipe a glBufferSubData (a host memcpy, 47 GB/s) sat far over the shader's copy roof
+    (2 GB/s) and was flagged; a transfer's own cap judges it, and its zero_copy verdict flags it."""
+    def transfer(rate: float, zero_copy: bool) -> dict:
+        return {**workload_cell(2**21, rate, kind="copy"), "workload": "transfer", "variant": "bandwidth",
+                "detail": {"launch_shape": {"cap": {"gbps": 30.0, "source": "host memcpy"}, "zero_copy": zero_copy}}}
+    copies = [ceiling_cell("copy", 2**15, 3.0), ceiling_cell("copy", 2**31, 2.0)]
+    real, none = ceilings.with_fractions(run_with(*copies, transfer(47.0, False), transfer(900.0, True)))[-2:]
+    assert not real["above_roof"] and none["above_roof"] and none["doubt_roof"] == pytest.approx(60.0)
+    assert real["roof"] == pytest.approx(60.0) and real["ceiling_fraction"] == pytest.approx(47.0 / 60.0)
+
+
 def test_roof_is_the_curve_at_the_largest_working_set_not_above_the_cells():
     points = ceilings.ceiling_curves(run_with(*CURVE))[SLUG]["read"]
     assert [p["working_set_bytes"] for p in points] == [2**15, 2**21, 2**31]

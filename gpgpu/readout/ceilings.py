@@ -90,11 +90,21 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
     return dict(best)
 
 
+def transfer_cap(cell: dict[str, Any]) -> float | None:
+    """A transfer cell's physical cap in the table's GB/s (read + write: twice the payload), where
+    its launch recorded one (transfer/caps.py). Its setup already judged the cell against it
+    (launch_shape["zero_copy"]); the kernel roofs (a shader's copy ceiling on llvmpipe: 2 GB/s
+    beside a 47 GB/s host memcpy) do not bound a copy the API makes on the host."""
+    cap = (((cell.get("detail") or {}).get("launch_shape") or {}).get("cap") or {}).get("gbps")
+    return 2 * float(cap) if cap else None
+
+
 def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
     """The run's cells with `roof` (own backend's, at the cell's working set), `ceiling_fraction`
     (rate over that roof), `best_fraction` (over the best roof any backend of the same hardware
     reached at that working set), `above_roof` (a measurement to doubt) and `doubt_roof` (the roof
-    it is above: its own backend's, or the best of its hardware where its backend has none)."""
+    it is above: its own backend's, or the best of its hardware where its backend has none). A
+    transfer cell's roof is its physical cap (transfer_cap), and its setup's verdict flags it."""
     curves = ceiling_curves(run)
     by_hardware: dict[str, list[str]] = defaultdict(list)
     for slug in curves:
@@ -109,6 +119,10 @@ def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
                    default=None)
         roof = own or wide
         above = bool(rate and roof and cell["workload"] != workloads.CEILING and rate > roof * (1 + ABOVE_ROOF_SLACK))
+        cap = transfer_cap(cell)
+        if cap is not None:  # a transfer is the host's or the driver's copy, not a kernel: its cap is its roof
+            own = wide = roof = cap
+            above = bool(((cell.get("detail") or {}).get("launch_shape") or {}).get("zero_copy"))
         out.append({**cell,
                     "roof": own,
                     "ceiling_fraction": rate / own if rate and own else None,

@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 from gpgpu import workloads
 from gpgpu.readout import specs
-from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, with_fractions
+from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, transfer_cap, with_fractions
 from gpgpu.readout.telemetry import throttled
 
 WRAP_MIN = 24  # narrowest a folding column gets
@@ -106,7 +106,9 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
             continue
         rate = cell_rate(c)
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
-        if c.get("above_roof"):
+        if c.get("above_roof") and transfer_cap(c):
+            status += f" (above its cap of {c['doubt_roof']:.3g}: no data crossed, not a bandwidth)"
+        elif c.get("above_roof"):
             status += f" (above its roof of {c['doubt_roof']:.3g}: doubt this figure)"
         if throttled(c):
             status += f" (throttled: {throttled(c)})"
