@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gpgpu.harness import ceiling_cache, measure, peers
-from gpgpu.readout import ceilings, timers
+from gpgpu.readout import ceilings, tables, timers
 from gpgpu.workloads import ceiling
 from gpgpu.workloads.spec import Cell
 
@@ -48,6 +48,13 @@ def test_a_transfer_is_judged_by_its_cap_not_by_the_kernel_roof():
     real, none = ceilings.with_fractions(run_with(*copies, transfer(47.0, False), transfer(900.0, True)))[-2:]
     assert not real["above_roof"] and none["above_roof"] and none["doubt_roof"] == pytest.approx(60.0)
     assert real["roof"] == pytest.approx(60.0) and real["ceiling_fraction"] == pytest.approx(47.0 / 60.0)
+    # a cap without a setup verdict (interop's image round trips): the rate against it, with caps.py's slack
+    unjudged = {**transfer(70.0, False), "workload": "interop"}
+    del unjudged["detail"]["launch_shape"]["zero_copy"]
+    too_fast = {**unjudged, "gbps": 80.0}
+    within, beyond = ceilings.with_fractions(run_with(*copies, unjudged, too_fast))[-2:]
+    assert not within["above_roof"] and beyond["above_roof"]
+    assert "doubt this figure" in tables.above_roof_note(beyond) and "no data crossed" in tables.above_roof_note(none)
 
 
 def test_roof_is_the_curve_at_the_largest_working_set_not_above_the_cells():

@@ -17,6 +17,7 @@ from collections import defaultdict
 from typing import Any
 
 from gpgpu import workloads
+from gpgpu.workloads.transfer.caps import ABOVE_CAP_SLACK
 
 KINDS = ("read", "copy", "fma")
 ABOVE_ROOF_SLACK = 0.05  # a cell's median and the roof's are both noisy: 5% before a flag
@@ -91,12 +92,21 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
 
 
 def transfer_cap(cell: dict[str, Any]) -> float | None:
-    """A transfer cell's physical cap in the table's GB/s (read + write: twice the payload), where
-    its launch recorded one (transfer/caps.py). Its setup already judged the cell against it
-    (launch_shape["zero_copy"]); the kernel roofs (a shader's copy ceiling on llvmpipe: 2 GB/s
-    beside a 47 GB/s host memcpy) do not bound a copy the API makes on the host."""
+    """A transfer's physical cap in the table's GB/s (read + write: twice the payload), where its
+    launch recorded one (transfer/caps.py: the transfer cells, interop's image round trips). The
+    kernel roofs (a shader's copy ceiling on llvmpipe: 2 GB/s beside a 47 GB/s host memcpy) do not
+    bound a copy the API makes on the host."""
     cap = (((cell.get("detail") or {}).get("launch_shape") or {}).get("cap") or {}).get("gbps")
     return 2 * float(cap) if cap else None
+
+
+def cap_exceeded(cell: dict[str, Any], rate: float | None, cap: float) -> bool:
+    """The setup's own verdict (a transfer's probe, launch_shape["zero_copy"]) where it made one,
+    else the rate against the cap with the slack caps.py allows a cap measured on a shared host."""
+    verdict = ((cell.get("detail") or {}).get("launch_shape") or {}).get("zero_copy")
+    if verdict is not None:
+        return bool(verdict)
+    return bool(rate and rate > cap * (1 + ABOVE_CAP_SLACK))
 
 
 def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
@@ -122,7 +132,7 @@ def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
         cap = transfer_cap(cell)
         if cap is not None:  # a transfer is the host's or the driver's copy, not a kernel: its cap is its roof
             own = wide = roof = cap
-            above = bool(((cell.get("detail") or {}).get("launch_shape") or {}).get("zero_copy"))
+            above = cap_exceeded(cell, rate, cap)
         out.append({**cell,
                     "roof": own,
                     "ceiling_fraction": rate / own if rate and own else None,

@@ -99,6 +99,16 @@ def _unit(cell: dict[str, Any]) -> str:
     return "GFLOP/s" if cell.get("traffic_kind") == "fma" else "GB/s"
 
 
+def above_roof_note(c: dict[str, Any]) -> str:
+    """What a cell above its roof is: a figure to doubt, or (a transfer its probe judged above the
+    physical cap) no transfer at all."""
+    if not transfer_cap(c):
+        return f"above its roof of {c['doubt_roof']:.3g}: doubt this figure"
+    if ((c.get("detail") or {}).get("launch_shape") or {}).get("zero_copy"):
+        return f"above its cap of {c['doubt_roof']:.3g}: no data crossed, not a bandwidth"
+    return f"above its cap of {c['doubt_roof']:.3g}: doubt this figure"
+
+
 def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
     rows = []
     for c in with_fractions(run):
@@ -106,10 +116,8 @@ def cells_table(run: dict[str, Any], include_ceilings: bool = False) -> str:
             continue
         rate = cell_rate(c)
         status = c["status"] if c["status"] == "verified" else f"{c['status']}: {c['reason'][:90]}"
-        if c.get("above_roof") and transfer_cap(c):
-            status += f" (above its cap of {c['doubt_roof']:.3g}: no data crossed, not a bandwidth)"
-        elif c.get("above_roof"):
-            status += f" (above its roof of {c['doubt_roof']:.3g}: doubt this figure)"
+        if c.get("above_roof"):
+            status += f" ({above_roof_note(c)})"
         if throttled(c):
             status += f" (throttled: {throttled(c)})"
         rows.append([c["device"], f"{c['workload']}/{c['variant']}", specs.state(run, c),

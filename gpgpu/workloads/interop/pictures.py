@@ -11,6 +11,7 @@ import numpy as np
 
 from gpgpu.errors import Skip
 from gpgpu.workloads.spec import Cell, Launch, Traffic
+from gpgpu.workloads.transfer.caps import cap_for
 from interop import files, images
 
 
@@ -22,8 +23,10 @@ def file_round_trip(pixels: np.ndarray) -> np.ndarray:
         return files.read_pixels(path, pixels.dtype)
 
 
-def image_launch(cell: Cell, pixels: np.ndarray, out: np.ndarray, run: Callable[[], Any],
+def image_launch(cell: Cell, info, pixels: np.ndarray, out: np.ndarray, run: Callable[[], Any],
                  synchronize: Callable[[], None]) -> Launch:
+    """The round trip up into the image object and back, its cap the host's memcpy (a CPU device)
+    or the PCIe link (a GPU): a copy the API makes, which no kernel roof bounds."""
     if files.missing():  # the file round trip is half of what the cell checks
         raise Skip(f"the image paths end in a file: {files.missing()}")
 
@@ -33,7 +36,8 @@ def image_launch(cell: Cell, pixels: np.ndarray, out: np.ndarray, run: Callable[
 
     out.fill(0xFF if out.dtype == np.uint8 else np.nan)  # poisoned: a download that writes nothing fails
     return Launch(run=run, outputs=outputs, own_traffic=Traffic(2 * pixels.nbytes, 2 * pixels.nbytes, kind="copy"),
-                  launch_shape={"image": list(pixels.shape), "pixel": cell.p["pixel"]})
+                  launch_shape={"image": list(pixels.shape), "pixel": cell.p["pixel"],
+                                "cap": cap_for(info, pixels.nbytes).as_dict()})
 
 
 def source_pixels(cell: Cell, inputs) -> np.ndarray:
@@ -55,7 +59,7 @@ def gl_texture_launch(cell: Cell, device, inputs) -> Launch:
         images.to_gl_texture(pixels, texture)
         images.from_gl_texture(texture, out)
 
-    return image_launch(cell, pixels, out, run, device.synchronize)
+    return image_launch(cell, device.info, pixels, out, run, device.synchronize)
 
 
 def cl_image_launch(cell: Cell, device, inputs) -> Launch:
@@ -70,7 +74,7 @@ def cl_image_launch(cell: Cell, device, inputs) -> Launch:
     def run() -> list:
         return [images.to_cl_image(device.queue, pixels, image), images.from_cl_image(device.queue, image, out)]
 
-    return image_launch(cell, pixels, out, run, device.synchronize)
+    return image_launch(cell, device.info, pixels, out, run, device.synchronize)
 
 
 def warp_launch(cell: Cell, device, inputs) -> Launch:
@@ -82,4 +86,4 @@ def warp_launch(cell: Cell, device, inputs) -> Launch:
         images.to_warp(pixels, array)
         images.from_warp(array, out)
 
-    return image_launch(cell, pixels, out, run, device.synchronize)
+    return image_launch(cell, device.info, pixels, out, run, device.synchronize)
