@@ -8,14 +8,14 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import open_all
+
 from gpgpu import workloads
 from gpgpu.errors import Skip
 from gpgpu.harness.measure import run_and_check
+from gpgpu.workloads.shared.caps import Cap, judge
 from gpgpu.workloads.spec import Cell
 from gpgpu.workloads.transfer import HOST_MEMORY_NAME, pattern_words
-from gpgpu.workloads.transfer.caps import Cap, judge
 from gpgpu.workloads.transfer.curves import transfer_curves
 
 W = workloads.get("transfer")

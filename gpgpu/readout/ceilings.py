@@ -17,7 +17,7 @@ from collections import defaultdict
 from typing import Any
 
 from gpgpu import workloads
-from gpgpu.workloads.transfer.caps import ABOVE_CAP_SLACK
+from gpgpu.workloads.shared.caps import ABOVE_CAP_SLACK
 
 KINDS = ("read", "copy", "fma")
 ABOVE_ROOF_SLACK = 0.05  # a cell's median and the roof's are both noisy: 5% before a flag
@@ -93,7 +93,7 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
 
 def transfer_cap(cell: dict[str, Any]) -> float | None:
     """A transfer's physical cap in the table's GB/s (read + write: twice the payload), where its
-    launch recorded one (transfer/caps.py: the transfer cells, interop's image round trips). The
+    launch recorded one (workloads/shared/caps.py: the transfer cells, interop's image round trips). The
     kernel roofs (a shader's copy ceiling on llvmpipe: 2 GB/s beside a 47 GB/s host memcpy) do not
     bound a copy the API makes on the host."""
     cap = (((cell.get("detail") or {}).get("launch_shape") or {}).get("cap") or {}).get("gbps")

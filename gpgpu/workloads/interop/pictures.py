@@ -10,8 +10,8 @@ from typing import Any, Callable
 import numpy as np
 
 from gpgpu.errors import Skip
+from gpgpu.workloads.shared.caps import cap_for
 from gpgpu.workloads.spec import Cell, Launch, Traffic
-from gpgpu.workloads.transfer.caps import cap_for
 from interop import files, images
 
 

@@ -16,7 +16,7 @@ bit-exact. Host buffers are 4096-byte aligned (common.aligned_empty).
 Traffic: a transfer reads `bytes` from its source and writes `bytes` to its destination, judged
 against the `copy` ceiling (which counts both ways, as a memcpy moves them); the payload rate
 (bytes / time, what a link's figure means) is half the cell's GB/s and is what the cap compares.
-Every bandwidth cell carries its physical cap (caps.py: PCIe for a discrete GPU, host memcpy for a
+Every bandwidth cell carries its physical cap (shared/caps.py: PCIe for a discrete GPU, host memcpy for a
 CPU device) and a cell whose payload rate is above it is flagged `zero_copy` (no data moved: the
 memory is shared) rather than read as a bandwidth: launch_shape["zero_copy"], curves.py.
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from gpgpu.workloads.transfer.caps import judge
+from gpgpu.workloads.shared.caps import judge
 
 WORKLOAD = "transfer"
 CEILING = "ceiling"

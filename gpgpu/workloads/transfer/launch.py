@@ -12,9 +12,9 @@ import numpy as np
 from gpgpu.backends.base import wall_time
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import aligned_empty
+from gpgpu.workloads.shared.caps import Cap, cap_for, judge
 from gpgpu.workloads.spec import Cell, Launch, Traffic
 from gpgpu.workloads.transfer import HOST_MEMORY_NAME
-from gpgpu.workloads.transfer.caps import Cap, cap_for, judge
 
 PROBE_RUNS = 3  # device-timer runs in setup (untimed), fastest kept: the figure the flag is set by
 POISON = 0xFFFFFFFF
