@@ -180,7 +180,9 @@ def test_the_same_code_twice_confirms_no_slower_cell(runs):
 
 
 def test_a_planted_slowdown_is_confirmed(runs):
-    result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:10%", "--confirm", "3", "--json")
+    # the planted chain makes vec4 2.3-2.8x slower; on two shared cores an untouched kernel once
+    # read 12 % slower through all three rounds, so the bar here is 30 %, not CI's usual 10 %
+    result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:30%", "--confirm", "3", "--json")
     cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
     vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
     others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
