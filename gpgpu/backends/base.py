@@ -120,6 +120,14 @@ def wall_time(run: Callable[[], Any], synchronize: Callable[[], None]) -> float:
     return time.perf_counter() - start
 
 
+def clock_for(device, host_timed: bool) -> Callable[[Callable[[], Any]], float]:
+    """The device's own timer, or (`host_timed`: host work it cannot see) the wall clock around
+    the call and a synchronize."""
+    if host_timed:
+        return lambda run: wall_time(run, device.synchronize)
+    return device.time
+
+
 def slugify(text: str) -> str:
     text = re.sub(r"\(R\)|\(TM\)|processor|corporation|\bcpu\b", "", text, flags=re.I)
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "device"

@@ -9,7 +9,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from gpgpu.backends.base import wall_time
+from gpgpu.backends.base import clock_for
 from gpgpu.errors import KernelBuildError, Skip
 from gpgpu.harness.stats import Stats
 from gpgpu.workloads.common import unavailable_host_memory
@@ -156,9 +156,7 @@ def _time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[fl
 
 def launch_clock(device, launch: Launch) -> Callable[[Callable[[], Any]], float]:
     """The device timer, or the wall clock around run + synchronize for a host-timed launch."""
-    if launch.host_timed:
-        return lambda run: wall_time(run, device.synchronize)
-    return device.time
+    return clock_for(device, launch.host_timed)
 
 
 def _should_stop(samples: list[float], elapsed: float, config: MeasureConfig) -> bool:

@@ -32,7 +32,7 @@ def cell_rate(cell: dict[str, Any]) -> float | None:
 def working_set(cell: dict[str, Any]) -> int:
     """Bytes a cell keeps live: what its launch recorded (ceiling cells, whose passes re-stream
     the set), else its compulsory traffic."""
-    recorded = ((cell.get("detail") or {}).get("launch_shape") or {}).get("working_set_bytes")
+    recorded = launch_shape(cell).get("working_set_bytes")
     return int(recorded) if recorded else (cell.get("bytes_read") or 0) + (cell.get("bytes_written") or 0)
 
 
@@ -91,19 +91,24 @@ def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]
     return dict(best)
 
 
+def launch_shape(cell: dict[str, Any]) -> dict[str, Any]:
+    """What the cell's launch recorded (empty where it recorded nothing)."""
+    return (cell.get("detail") or {}).get("launch_shape") or {}
+
+
 def transfer_cap(cell: dict[str, Any]) -> float | None:
     """A transfer's physical cap in the table's GB/s (read + write: twice the payload), where its
     launch recorded one (workloads/shared/caps.py: the transfer cells, interop's image round trips). The
     kernel roofs (a shader's copy ceiling on llvmpipe: 2 GB/s beside a 47 GB/s host memcpy) do not
     bound a copy the API makes on the host."""
-    cap = (((cell.get("detail") or {}).get("launch_shape") or {}).get("cap") or {}).get("gbps")
+    cap = (launch_shape(cell).get("cap") or {}).get("gbps")
     return 2 * float(cap) if cap else None
 
 
 def cap_exceeded(cell: dict[str, Any], rate: float | None, cap: float) -> bool:
     """The setup's own verdict (a transfer's probe, launch_shape["zero_copy"]) where it made one,
     else the rate against the cap with the slack caps.py allows a cap measured on a shared host."""
-    verdict = ((cell.get("detail") or {}).get("launch_shape") or {}).get("zero_copy")
+    verdict = launch_shape(cell).get("zero_copy")
     if verdict is not None:
         return bool(verdict)
     return bool(rate and rate > cap * (1 + ABOVE_CAP_SLACK))

@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 from gpgpu import workloads
 from gpgpu.readout import specs
-from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, transfer_cap, with_fractions
+from gpgpu.readout.ceilings import NOISY, cell_rate, ceiling_curves, launch_shape, transfer_cap, with_fractions
 from gpgpu.readout.telemetry import throttled
 
 WRAP_MIN = 24  # narrowest a folding column gets
@@ -104,7 +104,7 @@ def above_roof_note(c: dict[str, Any]) -> str:
     physical cap) no transfer at all."""
     if not transfer_cap(c):
         return f"above its roof of {c['doubt_roof']:.3g}: doubt this figure"
-    if ((c.get("detail") or {}).get("launch_shape") or {}).get("zero_copy"):
+    if launch_shape(c).get("zero_copy"):
         return f"above its cap of {c['doubt_roof']:.3g}: no data crossed, not a bandwidth"
     return f"above its cap of {c['doubt_roof']:.3g}: doubt this figure"
 

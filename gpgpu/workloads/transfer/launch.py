@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gpgpu.backends.base import wall_time
+from gpgpu.backends.base import clock_for
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import aligned_empty
 from gpgpu.workloads.shared.caps import Cap, cap_for, judge
@@ -61,7 +61,7 @@ def poisoned(count: int) -> np.ndarray:
 def best_time(device, move: Move, runs: int = PROBE_RUNS, host_timed: bool = False) -> float:
     """The fastest of `runs` timed runs after one warm-up (interference only slows a run): the
     device timer, or the wall clock around run + synchronize where `host_timed`."""
-    clock = (lambda run: wall_time(run, device.synchronize)) if host_timed else device.time
+    clock = clock_for(device, host_timed)
     best = math.inf
     for _ in range(runs + 1):
         if move.reset:
