@@ -7,6 +7,8 @@ Workload `faults`: the sum of n float32 values, computed by variants that behave
   ok     the right sum            wrong  a sum that is off by one (fails its check)
   raise  setup raises             crash  the worker process dies (os._exit in the launch)
   hang   the launch never returns slow   a right sum that takes `delay_ms` per launch
+  poison the launch raises an error the device calls context-losing (CUDA's sticky error 700);
+         every later setup in that process then fails, as a CUDA context's allocations do
 """
 
 from __future__ import annotations
@@ -64,6 +66,13 @@ class NullDevice(Device):
     def synchronize(self) -> None:
         """Python calls return when done."""
 
+    def context_lost(self, error: BaseException) -> str | None:
+        return "the null context is poisoned" if POISON_MESSAGE in str(error) else None
+
+
+POISON_MESSAGE = "illegal address on purpose"
+_poisoned = False  # per worker process, as a CUDA context is
+
 
 backend = types.ModuleType("null_backend")
 backend.availability = lambda: None
@@ -88,6 +97,8 @@ class Faults(Workload):
 
 
 def _setup(cell: Cell, device, inputs: dict) -> Launch:
+    if _poisoned:
+        raise RuntimeError("failed to allocate: the context was poisoned by an earlier cell")
     if cell.variant == "raise":
         raise RuntimeError("setup failed on purpose")
     x = device.input_buffer(inputs["x"], cell.p["host_memory"]).arg
@@ -102,12 +113,16 @@ def _setup(cell: Cell, device, inputs: dict) -> Launch:
             time.sleep(3600)
         if cell.variant == "slow":
             time.sleep(cell.p["delay_ms"] / 1000)
+        if cell.variant == "poison":
+            global _poisoned
+            _poisoned = True
+            raise RuntimeError(POISON_MESSAGE)
         out[0] = x.sum(dtype=np.float64) + (1.0 if cell.variant == "wrong" else 0.0)
 
     return Launch(run=run, outputs=lambda: {"result": out.copy()})
 
 
-VARIANTS = ("ok", "wrong", "raise", "crash", "hang", "slow")
+VARIANTS = ("ok", "wrong", "raise", "crash", "hang", "slow", "poison")
 implementations = types.ModuleType("null_plugin.faults_null")
 implementations.IMPLEMENTATIONS = {v: _setup for v in VARIANTS}
 

@@ -98,6 +98,34 @@ def test_an_interrupted_run_resumes_its_own_plan(tmp_path):
         assert con.execute("SELECT count(*), max(status) FROM runs").fetchone() == (1, "complete")
 
 
+def test_a_context_losing_error_fails_its_cell_only_and_the_next_cell_gets_a_fresh_worker(tmp_path):
+    """On the H100 one Warp cell's CUDA error 700 (illegal address) failed the next 33 Warp cells
+    of the run with "Failed to allocate": a sticky error outlives its cell in that process."""
+    matrix, db = tmp_path / "poison.toml", tmp_path / "r.sqlite"
+    matrix.write_text(FAULT_MATRIX.replace('["ok", "wrong", "raise", "crash", "hang"]', '["poison", "ok"]'))
+    result = gpgpu("run", "--matrix", str(matrix), "--backend", "null", "--db", str(db), "--timeout", "20")
+    assert result.returncode == 0, result.stderr
+    statuses = [(variant, status) for variant, status, _ in cells(db)]
+    assert statuses == [("poison", "failed"), ("ok", "verified"), ("poison", "failed"), ("ok", "verified")]
+    reasons = [reason for variant, _, reason in cells(db) if variant == "poison"]
+    assert all("on purpose" in r and "poisoned" in r for r in reasons)
+
+
+def test_warp_names_cudas_sticky_errors_as_context_losing():
+    from gpgpu.backends.warp import WarpDevice
+
+    cuda = object.__new__(WarpDevice)
+    cuda.is_cuda = True
+    lost = cuda.context_lost(RuntimeError("Failed to synchronize device cuda:0: Warp CUDA error 700: an illegal "
+                                          "memory access was encountered"))
+    assert lost and "error 700" in lost
+    assert cuda.context_lost(RuntimeError("Warp CUDA error 701: too many resources requested")) is None
+    assert cuda.context_lost(RuntimeError("Failed to allocate 4194304 bytes on device 'cuda:0'")) is None
+    cpu = object.__new__(WarpDevice)
+    cpu.is_cuda = False
+    assert cpu.context_lost(RuntimeError("Warp CUDA error 700: illegal address")) is None
+
+
 def test_a_launch_cuda_refuses_for_its_registers_is_skipped_with_the_reason():
     """On the H100 Warp's read ceiling at 1024 threads a block raised CUDA error 701 (too many
     resources requested): a shape the device cannot take, skipped as an over-limit shape is."""

@@ -94,6 +94,12 @@ class Device:
         that reason, as a launch shape over a limit is), or None for a real failure."""
         return None
 
+    def context_lost(self, error: BaseException) -> str | None:
+        """Why `error` leaves this device's context unusable for any later cell (CUDA's sticky
+        errors: every later allocation and launch in the process fails), or None. The harness
+        then fails this cell alone and measures the next one in a fresh worker process."""
+        return None
+
     def reuse(self, key: tuple, make: Callable[[], Any], keep: int = 3) -> Any:
         """Device memory shared by consecutive cells, made once (untimed setup): the ceilings'
         working set is gigabytes on a CPU, where first-touching it costs seconds per cell."""

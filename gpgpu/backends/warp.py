@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import inspect
 import os
+import re
 import tempfile
 from typing import Any, Callable, Iterator, Sequence
 
@@ -23,6 +24,10 @@ from gpgpu.errors import KernelBuildError, Skip
 CUDA_TIMER = "warp-cuda-event"
 CPU_TIMER = "wall+sync"
 MIB = 2**20
+# cudaError codes after which the context cannot be used again (cuda_runtime_api.h: illegal
+# address, launch timeout, hardware stack error, illegal instruction, misaligned address, invalid
+# address space, invalid pc, launch failure, cooperative launch too large, tensor memory leak)
+STICKY_CUDA_ERRORS = {700, 702, 714, 715, 716, 717, 718, 719, 720, 721}
 # L2 of the GH100 die (H100 and H200); Warp does not report cache sizes.
 KNOWN_L2 = {"H100": 50 * MIB, "H200": 50 * MIB}
 
@@ -219,6 +224,15 @@ class WarpDevice(Device):
         if self.is_cuda and ("error 701" in text or "too many resources requested" in text):
             return ("the kernel needs more registers than a block of this size has on this GPU "
                     "(CUDA error 701: too many resources requested for launch)")
+        return None
+
+    def context_lost(self, error: BaseException) -> str | None:
+        """CUDA's sticky errors (an illegal address, a launch failure, a trap): the context is
+        corrupt and every later call in this process fails (on the H100 one cloth cell's error 700
+        failed the next 33 Warp cells with "Failed to allocate")."""
+        found = re.search(r"CUDA error (\d+)", str(error))
+        if self.is_cuda and found and int(found.group(1)) in STICKY_CUDA_ERRORS:
+            return f"CUDA error {found.group(1)} leaves the CUDA context unusable: the next cell gets a fresh process"
         return None
 
     # ---- timing ------------------------------------------------------------------------

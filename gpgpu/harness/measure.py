@@ -70,7 +70,11 @@ def _failed_or_unlaunchable(record: dict, device, exc: Exception) -> dict[str, A
     reason = device.unlaunchable(exc) if hasattr(device, "unlaunchable") else None
     if reason:
         return {**record, "status": "skipped", "reason": reason}
-    return {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+    failed = {**record, "status": "failed", "reason": _one_line(exc), "error": {"trace": traceback.format_exc()}}
+    lost = device.context_lost(exc) if hasattr(device, "context_lost") else None
+    if lost:  # the worker (runner.DeviceWorker) restarts before the next cell
+        failed.update(context_lost=lost, reason=f"{failed['reason'][:300]} ({lost})")
+    return failed
 
 
 def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, config, sampler=None) -> dict:

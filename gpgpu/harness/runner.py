@@ -112,12 +112,15 @@ class DeviceWorker:
             self.stop()
             return {"status": "timeout", "reason": f"no result within the per-cell timeout of {timeout_s:g} s"}
         try:
-            return self.conn.recv()[1]
+            record = self.conn.recv()[1]
         except EOFError:
             self.proc.join(5)
             code = self.proc.exitcode
             self.stop()
             return {"status": "crashed", "reason": f"worker process died (exit code {code})"}
+        if record.get("context_lost"):
+            self.stop()  # every later call in that process would fail: the next cell starts a fresh one
+        return record
 
     def stop(self) -> None:
         if self.conn is not None and self.proc is not None and self.proc.is_alive():
