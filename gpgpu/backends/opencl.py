@@ -41,9 +41,39 @@ def availability() -> str | None:
         platforms = cl.get_platforms()
     except cl.Error as exc:
         return f"no OpenCL platform (ICD loader found none: {exc})"
-    if not any(p.get_devices() for p in platforms):
+    devices = [dev for p in platforms for dev in p.get_devices()]
+    if not devices:
         return "OpenCL platforms have no devices"
+    if all(cannot_build(dev) for dev in devices):
+        return "no OpenCL device here can build a kernel: " + "; ".join(
+            f"{dev.name.strip()} ({dev.platform.name.strip()} {dev.driver_version}): {cannot_build(dev)}"
+            for dev in devices)
     return None
+
+
+PROBE_SOURCE = "__kernel void probe(__global float* x) { x[get_global_id(0)] *= 2.0f; }"
+_build_probe: dict[tuple, str | None] = {}  # per process: a device's answer does not change
+
+
+def cannot_build(dev) -> str | None:
+    """Why this device's compiler cannot build even a one-line kernel, or None. PoCL 3.0 (the
+    pocl-binary-distribution wheel, LLVM 14) does not know CPUs newer than its LLVM (an AMD Zen 5,
+    family 26, reads as "generic", which its code generator then rejects), so every kernel fails:
+    such a device is left out, with this reason, rather than failing every cell."""
+    key = (dev.platform.name, dev.name, dev.driver_version, dev.version)
+    if key not in _build_probe:
+        cl = _cl()
+        try:
+            cl.Program(cl.Context([dev]), PROBE_SOURCE).build(cache_dir=False)
+            _build_probe[key] = None
+        except cl.Error as exc:
+            log = str(exc)
+            found = re.search(r"error: [^\n]*", log)
+            why = found.group(0) if found else log.splitlines()[0][:200]
+            if "unknown target CPU" in why:
+                why += " (this PoCL's LLVM does not know the host CPU; a PoCL built on a newer LLVM does)"
+            _build_probe[key] = why
+    return _build_probe[key]
 
 
 def open_devices() -> list["OpenCLDevice"]:
@@ -58,7 +88,8 @@ def open_devices() -> list["OpenCLDevice"]:
             if key in seen:
                 continue
             seen.add(key)
-            devices.append(OpenCLDevice(platform, dev))
+            if cannot_build(dev) is None:  # availability() names the ones left out
+                devices.append(OpenCLDevice(platform, dev))
     return devices
 
 
@@ -93,8 +124,37 @@ class BuiltProgram:
 
     def kernel(self, name: str):
         if name not in self._kernels:
-            self._kernels[name] = getattr(self.program, name)
+            self._kernels[name] = KernelForArguments(self.program, name)
         return self._kernels[name]
+
+
+class KernelForArguments:
+    """A program's kernel, called like a pyopencl kernel, keeping two kernel objects: one for calls
+    with shared-virtual-memory pointers among the arguments, one for calls without. Once an
+    argument was set by clSetKernelArgSVMPointer, NVIDIA's driver refuses a cl_mem in it again
+    (INVALID_KERNEL_ARGS: on the H100 every cell after a host_memory=svm cell of the same program
+    failed), so the two kinds of call never share an object. Anything else (work-group info, the
+    kernel's name) is the plain object's."""
+
+    def __init__(self, program, name: str):
+        self._program, self._name = program, name
+        self.plain = getattr(program, name)
+        self._with_svm = None
+
+    def __call__(self, queue, global_size, local_size, *args, **kwargs):
+        return self._for(args)(queue, global_size, local_size, *args, **kwargs)
+
+    def _for(self, args):
+        import pyopencl as cl
+
+        if not any(isinstance(a, cl.SVM) for a in args):
+            return self.plain
+        if self._with_svm is None:
+            self._with_svm = cl.Kernel(self._program, self._name)
+        return self._with_svm
+
+    def __getattr__(self, attr: str):
+        return getattr(self.plain, attr)
 
 
 class OpenCLDevice(Device):

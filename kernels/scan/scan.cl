@@ -183,30 +183,39 @@ __kernel void scan_chunks(const __global T* x, __global T* out, const __global T
 // that have already started. Each publishes its aggregate (flag 1 in state[1 + block]) as soon as
 // its own scan is done, then its inclusive prefix (flag 2) once it knows its exclusive one, found
 // by walking back over the published values until an inclusive prefix. Aggregates and prefixes
-// live in arrays of their own, each written once before its flag with a global fence between;
+// live in arrays of their own, each written once before its flag with a device fence between;
 // readers take the flag atomically, fence, then read through a volatile pointer (NVIDIA: past
 // L1). The host clears `state` before every launch, as part of the timed scan.
 #define FLAG_AGGREGATE 1u
 #define FLAG_PREFIX 2u
+// The fence between a value and its flag must order them for every other work-group on the
+// device. OpenCL 1.2's mem_fence promises that within one work-item only, and NVIDIA compiles it
+// to a block-scope membar.cta: on the H100 the look-back then read values older than their flags
+// (every 2^20 scan wrong). NVIDIA gets PTX's device-scope membar.gl.
+#if NV_DEVICE_FENCE
+#define DEVICE_FENCE() asm volatile("membar.gl;" ::: "memory")
+#else
+#define DEVICE_FENCE() mem_fence(CLK_GLOBAL_MEM_FENCE)
+#endif
 
 inline T look_back(uint block, T aggregate, volatile __global uint* state, volatile __global T* aggregates,
                    volatile __global T* prefixes) {
     volatile __global uint* flags = state + 1;
     if (block == 0) {
         prefixes[0] = aggregate;
-        mem_fence(CLK_GLOBAL_MEM_FENCE);
+        DEVICE_FENCE();
         atomic_xchg(&flags[0], FLAG_PREFIX);
         return ZERO;
     }
     aggregates[block] = aggregate;
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    DEVICE_FENCE();
     atomic_xchg(&flags[block], FLAG_AGGREGATE);
     T before = ZERO;
     uint j = block - 1;
     for (;;) {
         uint flag = atomic_or(&flags[j], 0u);
         if (flag == 0u) continue;  // that block has started but not published: wait for it
-        mem_fence(CLK_GLOBAL_MEM_FENCE);
+        DEVICE_FENCE();
         if (flag == FLAG_PREFIX) {
             before += prefixes[j];
             break;
@@ -215,7 +224,7 @@ inline T look_back(uint block, T aggregate, volatile __global uint* state, volat
         --j;
     }
     prefixes[block] = before + aggregate;
-    mem_fence(CLK_GLOBAL_MEM_FENCE);
+    DEVICE_FENCE();
     atomic_xchg(&flags[block], FLAG_PREFIX);
     return before;
 }

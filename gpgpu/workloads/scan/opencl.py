@@ -19,7 +19,10 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     pl = plan(cell)
     shared = check_launch(cell, pl, info.max_work_group_size, info.local_mem_bytes, "the device's max work-group size")
     use_subgroups = subgroup_mode(cell, device) if cell.variant == "subgroup" else 0
-    built = device.build(KERNEL_FILE, defines(cell, pl, use_subgroups))
+    options = defines(cell, pl, use_subgroups)
+    if device.is_nvidia:
+        options["NV_DEVICE_FENCE"] = 1  # the look-back's fences at device scope (see scan.cl)
+    built = device.build(KERNEL_FILE, options)
     x = device.input_buffer(x_host, cell.p["host_memory"])
     out = device.empty(x_host.shape, x_host.dtype)
     device.fill(out, np.nan, x_host.size)  # poisoned: an element nobody writes fails the check

@@ -42,7 +42,6 @@ class Side:
         self.blocking = cell.p.get("blocking", "yes") == "yes"
         self.program = device.build(KERNEL_FILE, {})
         self.keep: list = []  # buffers behind mapped views and SVM arrays, held by the Move
-        self._svm_fill = None  # fill_pattern for SVM pointers (see fill_kernel)
 
     def buffer(self, flags=0, hostbuf=None):
         mf = self.cl.mem_flags
@@ -52,18 +51,8 @@ class Side:
         """The pattern written by the device (what a download must bring back)."""
         count = self.count if count is None else count
         size = -(-count // GROUP) * GROUP
-        return self.fill_kernel(arg)(queue or self.q, (size,), (GROUP,), arg, np.uint32(count),
+        return self.program.kernel("fill_pattern")(queue or self.q, (size,), (GROUP,), arg, np.uint32(count),
                                      np.uint32(first), self.seed, wait_for=wait_for)
-
-    def fill_kernel(self, arg):
-        """fill_pattern, with a kernel object of its own for SVM pointers: once a kernel's argument
-        was set by clSetKernelArgSVMPointer, NVIDIA's driver refuses a cl_mem in it again
-        (INVALID_KERNEL_ARGS: every download after the first SVM cell failed on the H100)."""
-        if not isinstance(arg, self.cl.SVM):
-            return self.program.kernel("fill_pattern")
-        if self._svm_fill is None:
-            self._svm_fill = self.cl.Kernel(self.program.program, "fill_pattern")
-        return self._svm_fill
 
     def read(self, buffer) -> np.ndarray:
         """A plain blocking read of a device buffer: how an upload's arrival is checked."""
