@@ -101,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     blur.add_argument("input")
     blur.add_argument("output")
     blur.add_argument("--sigma", type=float, required=True, help="radius = ceil(3 sigma), at most 32")
-    blur.add_argument("--backend", default="opencl")
+    blur.add_argument("--backend", default=None,
+                      help="opencl, glsl or warp (default: the first of them available here)")
     blur.add_argument("--variant", default="separable-local")
     blur.add_argument("--device", default=None, help="device slug (default: the backend's first)")
     blur.add_argument("--keep-unverified", action="store_true",

@@ -31,6 +31,15 @@ def open_all() -> dict[str, object]:
     return _DEVICES
 
 
+def first_kernel_backend() -> str:
+    """The first of opencl, glsl, warp available here, for tests of the harness that need some
+    kernel backend but not a particular one (PoCL can be unable to build on a new CPU)."""
+    for name in ("opencl", "glsl", "warp"):
+        if backends.availability(name) is None:
+            return name
+    pytest.skip("no kernel backend is available here")
+
+
 def kernel_device_slugs() -> list[str]:
     return [s for s in open_all() if s.split(":")[0] in backends.KERNEL_BACKENDS]
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import kernel_device_slugs, open_all
+from conftest import first_kernel_backend, kernel_device_slugs, open_all
 
 from gpgpu.commands import blur_image
 from gpgpu.errors import GpgpuError
@@ -96,7 +96,7 @@ def test_sigma_limits():
 def test_gpgpu_run_takes_an_image_as_the_input_of_blur_cells(astronaut_png, tmp_path):
     db = tmp_path / "r.sqlite"
     result = subprocess.run([sys.executable, "-m", "gpgpu", "run", "--quick", "--no-ceilings", "--workload", "blur",
-                             "--backend", "opencl", "--backend", "numpy", "--variant", "separable-global",
+                             "--backend", first_kernel_backend(), "--backend", "numpy", "--variant", "separable-global",
                              "--variant", "library", "--set", "radius=1", "--set", f"input={astronaut_png}",
                              "--set", "data=normal,integer", "--db", str(db)],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -82,7 +82,9 @@ def test_memory_measures_and_prints_the_transfer_matrix(measured):
 
 
 def test_the_report_draws_the_transfer_curves(measured):
-    _, db = measured
+    done, db = measured
+    if "opencl" not in done.stdout:
+        pytest.skip(f"no OpenCL device here: {done.stderr.strip()[-300:]}")
     from gpgpu.harness import results
     from gpgpu.readout.report import data, plots
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from gpgpu import backends
+from conftest import first_kernel_backend
 
 ROOT = Path(__file__).resolve().parent.parent
 needs_opencl = pytest.mark.skipif(backends.availability("opencl") is not None,
@@ -35,7 +36,7 @@ def printed_seed(stdout: str) -> int:
 
 def test_verify_passes_with_a_fresh_printed_seed_and_counts_per_device(tmp_path):
     db = tmp_path / "v.sqlite"
-    result = gpgpu("verify", *SMALL, "--backend", "numpy", "--backend", "opencl", "--variant", "library",
+    result = gpgpu("verify", *SMALL, "--backend", "numpy", "--backend", first_kernel_backend(), "--variant", "library",
                    "--variant", "coarsened", "--db", str(db))
     assert result.returncode == 0, result.stdout + result.stderr
     seed = printed_seed(result.stdout)

@@ -35,7 +35,18 @@ def weights_for(sigma: float) -> tuple[int, np.ndarray]:
     return radius, w / w.sum()
 
 
-def open_device(backend: str, device_slug: str | None):
+KERNEL_BACKENDS = ("opencl", "glsl", "warp")  # in the order `gpgpu blur` tries them without --backend
+
+
+def open_device(backend: str | None, device_slug: str | None):
+    """The device to blur on: the named backend's (and device's), or without --backend the first
+    kernel backend available here (OpenCL can be missing, or unable to build on this CPU)."""
+    if backend is None:
+        reasons = {name: backends.availability(name) for name in KERNEL_BACKENDS}
+        usable = [name for name, why in reasons.items() if why is None]
+        if not usable:
+            raise GpgpuError("no kernel backend is available: " + "; ".join(f"{n}: {w}" for n, w in reasons.items()))
+        backend = usable[0]
     reason = backends.availability(backend)
     if reason:
         raise GpgpuError(f"backend {backend} is unavailable: {reason}")
