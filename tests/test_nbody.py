@@ -246,7 +246,10 @@ def test_check_passes_the_rounded_reference_and_fails_wrong_steps(n):
     unchecked = int(np.setdiff1d(np.arange(n), ref["index"])[0]) if ref["index"].size < n else i
     wrongs = {
         "a NaN": ("x", (i, 1), np.nan),
-        "a velocity off by 1e-4": ("v", (i, 0), good["v"][i, 0] * (1 + 1e-4) + 1e-6),
+        # away from zero: v (1 + 1e-4) + 1e-6 nearly cancels for a small negative v (at v = -3.3e-4 the
+        # shift was 9.7e-7, inside that body's bound of 1.9e-6: a fresh clone on a Zen 5 host failed)
+        "a velocity off by 1e-4": ("v", (i, 0), good["v"][i, 0] + np.copysign(abs(good["v"][i, 0]) * 1e-4 + 1e-5,
+                                                                             good["v"][i, 0])),
         "a mass changed": ("x", (i, 3), good["x"][i, 3] * 2),
         "x' not x + v' dt at a body the reference skips": ("x", (unchecked, 2), good["x"][unchecked, 2] + 1e-4),
         "w of v written": ("v", (i, 3), 1.0),
