@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -64,7 +65,9 @@ def cannot_build(dev) -> str | None:
     if key not in _build_probe:
         cl = _cl()
         try:
-            cl.Program(cl.Context([dev]), PROBE_SOURCE).build(cache_dir=False)
+            with warnings.catch_warnings():  # a compiler's chatter (Intel's) is not this probe's business
+                warnings.simplefilter("ignore")
+                cl.Program(cl.Context([dev]), PROBE_SOURCE).build(cache_dir=False)
             _build_probe[key] = None
         except cl.Error as exc:
             log = str(exc)
