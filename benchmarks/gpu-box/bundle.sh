@@ -7,7 +7,7 @@
 #   .device/whl/    Python 3.12 wheels the box lacks: pyopencl, moderngl and their needs
 #   .device/warp1/  warp-lang, repacked as an xz tarball (no CPU JIT, no tests) and split in three:
 #   .device/warp2/  part 1 travels with gl/ and whl/, parts 2 and 3 on the next two calls; warp
-#   .device/warp3/  installs once all three are there (the tracked tree itself is ~21 MiB of a call's 64).
+#   .device/warp3/  installs once all three are there (the tracked tree itself is ~25 MiB of a call's 64).
 # Warp's CPU compiler (warp-clang.so, 69 MB) is left out: on the box warp runs on CUDA only, and
 # without it the whole wheel compresses to ~83 MB.
 set -euo pipefail
