@@ -210,7 +210,9 @@ def test_two_runs_of_the_same_build_are_the_same(two_runs):
     # one cell in 16 at 1.66x with tight samples); more than one such cell is a broken noise model
     slower = [c for c in data["cells"] if c["verdict"] == "slower"]
     assert len(slower) <= 1, slower
-    assert found.get("same", 0) >= 0.9 * compared, found
+    # the rest (the one tolerated cell left out) is "same" at 90 %: with OpenCL unavailable only 8
+    # cells are compared, and 7 of 8 missed a bar of 0.9 x 8 that counted the tolerated cell too
+    assert found.get("same", 0) >= 0.9 * (compared - len(slower)), found
     assert result.returncode == (1 if slower else 0), result.stderr
 
 
