@@ -34,7 +34,7 @@ def open_all() -> dict[str, object]:
 def first_kernel_backend() -> str:
     """The first of opencl, glsl, warp available here, for tests of the harness that need some
     kernel backend but not a particular one (PoCL can be unable to build on a new CPU)."""
-    for name in ("opencl", "glsl", "warp"):
+    for name in backends.KERNEL_BACKENDS:
         if backends.availability(name) is None:
             return name
     pytest.skip("no kernel backend is available here")

@@ -141,6 +141,7 @@ class KernelForArguments:
 
     def __init__(self, program, name: str):
         self._program, self._name = program, name
+        self._svm_type = _cl().SVM  # resolved once: the call below is in every timed launch
         self.plain = getattr(program, name)
         self._with_svm = None
 
@@ -148,12 +149,10 @@ class KernelForArguments:
         return self._for(args)(queue, global_size, local_size, *args, **kwargs)
 
     def _for(self, args):
-        import pyopencl as cl
-
-        if not any(isinstance(a, cl.SVM) for a in args):
+        if not any(isinstance(a, self._svm_type) for a in args):
             return self.plain
         if self._with_svm is None:
-            self._with_svm = cl.Kernel(self._program, self._name)
+            self._with_svm = _cl().Kernel(self._program, self._name)
         return self._with_svm
 
     def __getattr__(self, attr: str):

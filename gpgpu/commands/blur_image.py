@@ -35,14 +35,11 @@ def weights_for(sigma: float) -> tuple[int, np.ndarray]:
     return radius, w / w.sum()
 
 
-KERNEL_BACKENDS = ("opencl", "glsl", "warp")  # in the order `gpgpu blur` tries them without --backend
-
-
 def open_device(backend: str | None, device_slug: str | None):
     """The device to blur on: the named backend's (and device's), or without --backend the first
     kernel backend available here (OpenCL can be missing, or unable to build on this CPU)."""
     if backend is None:
-        reasons = {name: backends.availability(name) for name in KERNEL_BACKENDS}
+        reasons = {name: backends.availability(name) for name in backends.KERNEL_BACKENDS}
         usable = [name for name, why in reasons.items() if why is None]
         if not usable:
             raise GpgpuError("no kernel backend is available: " + "; ".join(f"{n}: {w}" for n, w in reasons.items()))
