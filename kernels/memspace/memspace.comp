@@ -59,6 +59,14 @@ layout(std430, binding = 1) readonly buffer Perm { uint perm[]; };
 // invocation 0 adds the last n % VECTOR_WIDTH elements)
 #define COALESCED_READ(acc, k) { if (p < positions) acc += xv[p]; p += step; }
 #define RANDOM_READ(acc, k) { if (p < n) acc += x[perm[p]]; p += step; }
+// The same reads for a work-item whose last position is in range (all but the tail's): NVIDIA's GL
+// compiler issues guarded loads one at a time (the guarded coalesced walk read 1.51 TB/s on an H100,
+// the unguarded read ceiling 2.86), so the common case takes a loop with no bounds checks.
+#define COALESCED_READ_WHOLE(acc, k) { acc += xv[p]; p += step; }
+#define RANDOM_READ_WHOLE(acc, k) { acc += x[perm[p]]; p += step; }
+#define LAST_POSITION (p + uint(ITEMS - 1) * step)
+#define UNROLLED_4_IN_RANGE(READ, WHOLE_READ, limit) \
+    if (LAST_POSITION < (limit)) { UNROLLED_4(WHOLE_READ) } else { UNROLLED_4(READ) }
 // position p = q * rows + r reads element r * STRIDE + q; (q, r) advance with one carry
 #define STRIDED_READ(acc, k) { \
     uint e = r * uint(STRIDE) + q; \
@@ -78,14 +86,14 @@ void main() {
 #if defined(KERNEL_COALESCED)
     uint positions = n / uint(VECTOR_WIDTH);
     VTYPE acc0 = VTYPE(0.0), acc1 = VTYPE(0.0), acc2 = VTYPE(0.0), acc3 = VTYPE(0.0);
-    UNROLLED_4(COALESCED_READ)
+    UNROLLED_4_IN_RANGE(COALESCED_READ, COALESCED_READ_WHOLE, positions)
     float total = HORIZONTAL((acc0 + acc1) + (acc2 + acc3));
     if (gid == 0u) for (uint e = positions * uint(VECTOR_WIDTH); e < n; ++e) total += x[e];
     sums[gid] = total;
 #else
     ACCUMULATORS;
 #if defined(KERNEL_RANDOM)
-    UNROLLED_4(RANDOM_READ)
+    UNROLLED_4_IN_RANGE(RANDOM_READ, RANDOM_READ_WHOLE, n)
 #else
     uint q = p / rows, r = p % rows, dq = step / rows, dr = step % rows;
     UNROLLED_4(STRIDED_READ)

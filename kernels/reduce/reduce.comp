@@ -133,6 +133,11 @@ void write_group_result(uint group, float value) {
 #else
 #define ELEMENT(gid, k, stride) ((gid) + uint(k) * (stride))
 #endif
+// Whether every element a work-item folds is in range (its last one is its largest). Such a
+// work-item (all but the tail's) takes a loop with no bounds checks: NVIDIA's GL compiler issues
+// guarded loads one at a time, so the guarded loop read 2.28 TB/s on an H100 against 2.86 for the
+// unguarded read ceiling; NVIDIA's OpenCL compiler batches either.
+#define WHOLE_CHUNK(gid, stride) (ELEMENT(gid, ITEMS_PER_THREAD - 1, stride) < n)
 
 #if defined(KERNEL_ATOMIC)
 void main() {
@@ -242,7 +247,14 @@ void main() {
     uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
     uint stride = group_count * uint(LOCAL_SIZE);
     float acc0 = IDENTITY, acc1 = IDENTITY, acc2 = IDENTITY, acc3 = IDENTITY;
-    for (int k = 0; k < ITEMS_PER_THREAD; k += 4) {
+    if (WHOLE_CHUNK(gid, stride)) {
+        for (int k = 0; k < ITEMS_PER_THREAD; k += 4) {
+            acc0 = COMBINE(acc0, LOAD(ELEMENT(gid, k, stride)));
+            if (k + 1 < ITEMS_PER_THREAD) acc1 = COMBINE(acc1, LOAD(ELEMENT(gid, k + 1, stride)));
+            if (k + 2 < ITEMS_PER_THREAD) acc2 = COMBINE(acc2, LOAD(ELEMENT(gid, k + 2, stride)));
+            if (k + 3 < ITEMS_PER_THREAD) acc3 = COMBINE(acc3, LOAD(ELEMENT(gid, k + 3, stride)));
+        }
+    } else for (int k = 0; k < ITEMS_PER_THREAD; k += 4) {
         uint i0 = ELEMENT(gid, k, stride), i1 = ELEMENT(gid, k + 1, stride);
         uint i2 = ELEMENT(gid, k + 2, stride), i3 = ELEMENT(gid, k + 3, stride);
         if (i0 < n) acc0 = COMBINE(acc0, LOAD(i0));
@@ -262,7 +274,9 @@ void main() {
     uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
     uint stride = group_count * uint(LOCAL_SIZE);
     vec4 acc = vec4(IDENTITY);
-    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+    if (WHOLE_CHUNK(gid, stride)) {
+        for (int k = 0; k < ITEMS_PER_THREAD; ++k) acc = COMBINE(acc, LOAD(ELEMENT(gid, k, stride)));
+    } else for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
         uint i = ELEMENT(gid, k, stride);
         if (i < n) acc = COMBINE(acc, LOAD(i));
     }
@@ -319,7 +333,9 @@ void main() {
     uint gid = group * uint(LOCAL_SIZE) + lid;
     uint stride = group_count * uint(LOCAL_SIZE);
     float value = IDENTITY;
-    for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+    if (gid + uint(ITEMS_PER_THREAD - 1) * stride < n) {
+        for (int k = 0; k < ITEMS_PER_THREAD; ++k) value = COMBINE(value, LOAD(gid + uint(k) * stride));
+    } else for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
         uint i = gid + uint(k) * stride;
         if (i < n) value = COMBINE(value, LOAD(i));
     }
