@@ -26,7 +26,7 @@ def test_an_unreadable_address_is_none_not_a_guess(text):
 
 class FakeNvidiaCL:
     pci_bus_id_nv = 0x17
-    pci_slot_id_nv = (2 << 3) | 1  # device 2, function 1
+    pci_slot_id_nv = 6  # the PCI device number (what an H100 at 00:06.0 reported, driver 580)
     pci_domain_id_nv = 1
 
 
@@ -48,7 +48,7 @@ class FakePoCL:
 
 
 def test_opencl_reads_nvidias_bus_and_slot_ids():
-    assert pci.opencl_address(FakeNvidiaCL()) == "00000001:17:02.1"
+    assert pci.opencl_address(FakeNvidiaCL()) == "00000001:17:06.0"
     assert pci.opencl_address(FakeOldNvidiaCL()) == "00000000:B3:00.0"
     assert pci.opencl_address(FakePoCL()) is None
 

@@ -11,7 +11,7 @@ import pytest
 from gpgpu import backends
 from gpgpu.backends.base import DeviceInfo
 from gpgpu.harness import telemetry
-from gpgpu.harness.measure import MeasureConfig, measure
+from gpgpu.harness.measure import MeasureConfig, measure, warm_clocks
 from gpgpu.harness.results import Results, RunRef, load
 from gpgpu.readout import tables
 from gpgpu.workloads import get
@@ -42,6 +42,8 @@ class FakeNVML:
         return ("gpu", i)
 
     def nvmlDeviceGetHandleByPciBusId(self, bus):
+        if bus.endswith(".6"):  # an address no GPU has
+            raise RuntimeError("Not Found")
         return ("bus", bus)
 
     def nvmlDeviceGetMaxClockInfo(self, h, which):
@@ -73,6 +75,14 @@ def test_only_nvidia_gpus_are_watched_and_each_refusal_says_why():
     with_bus = DeviceInfo(**{**H100.__dict__, "features": {"pci_bus_id": "0000:19:00.0"}})
     sampler, why = telemetry.sampler_for(with_bus, FakeNVML(gpus=2))
     assert why == "" and sampler.handle == ("bus", "0000:19:00.0")
+
+
+def test_an_address_nvml_does_not_know_falls_back_to_the_only_gpu_and_else_says_so():
+    misread = DeviceInfo(**{**H100.__dict__, "features": {"pci_bus_id": "00000000:00:00.6"}})
+    sampler, why = telemetry.sampler_for(misread, FakeNVML(gpus=1))
+    assert why == "" and sampler.handle == ("gpu", 0)
+    sampler, why = telemetry.sampler_for(misread, FakeNVML(gpus=2))
+    assert sampler is None and why == "NVML knows no GPU at 00000000:00:00.6 (RuntimeError: Not Found)"
 
 
 def test_a_window_whose_clock_fell_below_three_quarters_is_throttled():
@@ -107,11 +117,12 @@ def test_a_measured_cell_keeps_its_telemetry_and_the_tables_mark_it_throttled(tm
     params.update(n=4096, op="sum")
     cell = Cell("reduce", "library", device.info.slug, tuple(params.items()))
     inputs = spec.make_inputs(cell.p, np.random.default_rng(1))
-    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(1980, 990)))
+    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(990, 1980, 990)))
     config = MeasureConfig(warmup=1, min_samples=3, max_samples=5, budget_s=0.01, end_to_end_budget_s=0.0)
     record = measure(cell, spec, device, inputs, spec.reference(cell.p, inputs), config, sampler)
     assert record["status"] == "verified", record.get("reason")
     assert record["telemetry"]["throttled"].startswith("SM clock fell to 990 MHz")
+    assert record["telemetry"]["clock_warmup"]["sm_mhz_before"] == 990  # then 1980: one batch
     assert record["telemetry"]["samples"] >= 2
 
     db = Results(tmp_path / "t.sqlite")
@@ -123,3 +134,39 @@ def test_a_measured_cell_keeps_its_telemetry_and_the_tables_mark_it_throttled(tm
     assert "(throttled: SM clock fell to 990 MHz" in tables.cells_table(run)
     table = tables.telemetry_table(run)
     assert "clocks and power while timed (NVML)" in table and "990-1980 of 1980" in table
+
+
+class CountingLaunch:
+    """The two things warm_clocks touches on a Launch: run and reset."""
+
+    def __init__(self):
+        self.runs = 0
+        self.reset = None
+
+    def run(self):
+        self.runs += 1
+
+
+class NoDevice:
+    def synchronize(self):
+        pass
+
+
+def test_a_down_clocked_gpu_is_launched_until_its_clock_is_up_and_it_is_said():
+    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(345, 345, 1980)))
+    launch = CountingLaunch()
+    got = warm_clocks(NoDevice(), launch, sampler, limit_s=5.0)
+    assert launch.runs == 16 and got["launches"] == 16  # two batches of 8: 345, 345, then 1980
+    assert got["sm_mhz_before"] == 345 and got["sm_mhz_after"] == 1980
+
+
+def test_a_clock_that_stays_down_stops_the_warm_up_at_its_limit():
+    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(345,)))
+    got = warm_clocks(NoDevice(), CountingLaunch(), sampler, limit_s=0.02)
+    assert got["sm_mhz_after"] == 345 and got["seconds"] >= 0.02 and got["launches"] >= 8
+
+
+def test_a_gpu_at_full_clock_gets_no_warm_up():
+    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(1980,)))
+    launch = CountingLaunch()
+    assert warm_clocks(NoDevice(), launch, sampler, limit_s=5.0) is None and launch.runs == 0

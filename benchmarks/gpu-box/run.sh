@@ -41,7 +41,7 @@ done
 source .device/bin/setup.sh
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}
 export XDG_CACHE_HOME=$state/cache  # kernel binaries survive between calls on a warm box
-nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm,clocks.max.mem --format=csv 2>&1 | tee "$out/gpu.txt"
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm,clocks.max.mem --format=csv 2>&1 | tee "$out/nvidia-smi.txt"
 
 remaining() { echo $(( deadline - ($(date +%s) - start) )); }
 

@@ -3,7 +3,9 @@ bus, slot, function in hex), the form nvmlDeviceGetHandleByPciBusId takes. With 
 tells two GPUs of one model apart (they run side by side) and telemetry finds a device's NVML
 handle on a multi-GPU host. The APIs report it three ways:
 
-- OpenCL on NVIDIA: cl_nv_device_attribute_query's bus and slot ids (slot = device << 3 | function),
+- OpenCL on NVIDIA: cl_nv_device_attribute_query's bus and slot ids, the slot id being the PCI
+  device number (function 0: the H100 at 00000000:00:06.0 reports bus 0, slot 6 with driver 580;
+  reading it as device << 3 | function gave 00:00.6, which NVML does not know), and
   the domain where the driver has CL_DEVICE_PCI_DOMAIN_ID_NV (pyopencl reads no cl_khr_pci_bus_info,
   so other vendors' OpenCL devices report none);
 - Warp: Device.pci_bus_id, `DDDDDDDD:BB:SS` (no function: CUDA devices are function 0);
@@ -41,7 +43,7 @@ def opencl_address(dev: Any) -> str | None:
     if bus is None or slot is None:
         return None
     domain = _read(lambda: dev.pci_domain_id_nv) or 0
-    return from_parts(domain, bus, slot >> 3, slot & 7)
+    return from_parts(domain, bus, slot)
 
 
 def _read(get):

@@ -45,6 +45,7 @@ MEASURE_RULES = {
     "warmup": (int, 0, True, "untimed launches before timing"),
     "timeout_s": (float, 0.0, False, "seconds a cell may take before its worker is replaced"),
     "end_to_end_budget_s": (float, 0.0, True, "seconds of end-to-end timing per cell"),
+    "clock_warmup_s": (float, 0.0, True, "seconds of launches at most to bring a down-clocked NVIDIA GPU up"),
 }
 MEASURE_KEYS = tuple(MEASURE_RULES)
 

@@ -12,6 +12,7 @@ from typing import Any, Callable
 from gpgpu.backends.base import clock_for
 from gpgpu.errors import KernelBuildError, Skip
 from gpgpu.harness.stats import Stats
+from gpgpu.harness.telemetry import THROTTLED_FRACTION
 from gpgpu.workloads.common import unavailable_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Workload
 
@@ -30,6 +31,7 @@ class MeasureConfig:
     budget_s: float = 1.0
     noise_target: float = 0.005
     end_to_end_budget_s: float = 0.5
+    clock_warmup_s: float = 1.0
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "MeasureConfig":
@@ -91,9 +93,12 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
     if sampler is None:
         samples, walls = _time_kernel(device, launch, config)
     else:
+        warmed = warm_clocks(device, launch, sampler, config.clock_warmup_s)
         with sampler.window() as window:
             samples, walls = _time_kernel(device, launch, config)
         out["telemetry"] = window.summary(launches=len(samples) + config.warmup)
+        if warmed:
+            out["telemetry"]["clock_warmup"] = warmed
     after = run_and_check(cell, workload, device, launch, inputs, reference)
     out["check_after"] = after.as_dict()
     out["samples"] = samples
@@ -134,6 +139,30 @@ def run_and_check(cell, workload, device, launch: Launch, inputs, reference):
     launch.run()
     device.synchronize()
     return workload.check(cell, inputs, reference, launch.outputs(), launch.check_context)
+
+
+def warm_clocks(device, launch: Launch, sampler, limit_s: float, batch: int = 8) -> dict[str, Any] | None:
+    """Launch back to back (batches of `batch`, then a synchronize) until the SM clock reaches the
+    throttled line (telemetry.THROTTLED_FRACTION of its maximum) or `limit_s` has passed; None when
+    it was there already. NVIDIA's driver clocks down a GPU it sees mostly idle, and a GL context
+    alone does not hold it up: on an H100 whole GLSL cells ran at 345 of 1980 MHz (2026-12-24),
+    3.9 x slower than the same shaders at full clock, while the CUDA and OpenCL cells between them
+    held 1980. What happened is stored with the cell; a clock still low is marked throttled."""
+    line = THROTTLED_FRACTION * (sampler.max_sm_mhz or 0)
+    before = sampler.sm_mhz()
+    if not line or before is None or before >= line:
+        return None
+    start, launches, now = time.perf_counter(), 0, before
+    while now is not None and now < line and time.perf_counter() - start < limit_s:
+        for _ in range(batch):
+            if launch.reset:
+                launch.reset()
+            launch.run()
+        device.synchronize()
+        launches += batch
+        now = sampler.sm_mhz()
+    return {"sm_mhz_before": before, "sm_mhz_after": now, "launches": launches,
+            "seconds": time.perf_counter() - start}
 
 
 def _time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[float], list[float]]:

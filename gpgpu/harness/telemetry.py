@@ -46,12 +46,16 @@ def sampler_for(info, nvml: Any = None) -> tuple["Sampler | None", str]:
 
 def _handle(nvml: Any, info) -> tuple[Any, str]:
     bus_id = info.features.get("pci_bus_id")
+    unknown = ""
     if bus_id:
-        return nvml.nvmlDeviceGetHandleByPciBusId(bus_id), ""
+        try:
+            return nvml.nvmlDeviceGetHandleByPciBusId(bus_id), ""
+        except Exception as exc:  # an address the API misreports: the only GPU is still a true match
+            unknown = f"NVML knows no GPU at {bus_id} ({type(exc).__name__}: {exc})"
     count = nvml.nvmlDeviceGetCount()
     if count == 1:
         return nvml.nvmlDeviceGetHandleByIndex(0), ""
-    return None, f"NVML sees {count} GPUs and {info.slug} reports no PCI bus id to tell which it is"
+    return None, unknown or f"NVML sees {count} GPUs and {info.slug} reports no PCI bus id to tell which it is"
 
 
 class Sampler:
@@ -72,6 +76,10 @@ class Sampler:
                 "mem_mhz": self._read(nvml.nvmlDeviceGetClockInfo, h, nvml.NVML_CLOCK_MEM),
                 "power_w": power_mw / 1e3 if power_mw is not None else None,
                 "temperature_c": self._read(nvml.nvmlDeviceGetTemperature, h, nvml.NVML_TEMPERATURE_GPU)}
+
+    def sm_mhz(self) -> float | None:
+        """The SM clock now (None where the driver does not say)."""
+        return self._read(self.nvml.nvmlDeviceGetClockInfo, self.handle, self.nvml.NVML_CLOCK_SM)
 
     def energy_j(self) -> float | None:
         millijoules = self._read(self.nvml.nvmlDeviceGetTotalEnergyConsumption, self.handle)

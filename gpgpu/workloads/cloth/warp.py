@@ -124,10 +124,7 @@ def prepare(cell: Cell, device, inputs: dict) -> tuple[Launch, Callable[[], None
         device.synchronize()
         with wp.ScopedCapture(device=device.dev) as capture:
             each()
-        graph = capture.graph
-
-        def run() -> None:
-            wp.capture_launch(graph)
+        run = ReplayedGraph(capture.graph, launches)
     else:
         run = each
 
@@ -154,6 +151,20 @@ def prepare(cell: Cell, device, inputs: dict) -> tuple[Launch, Callable[[], None
                       "replay": "CUDA graph (wp.ScopedCapture, wp.capture_launch)" if pl.replay else False,
                       **({"atomics": "wp.atomic_add"} if scatter else {})},
     ), carry
+
+
+class ReplayedGraph:
+    """A captured CUDA graph, called to replay it. The graph holds raw device pointers and nothing
+    else, so the arrays that only its launches read (the topology, the forces) live here as long as
+    it does: freed, a replay reads freed memory (CUDA error 700 on an H100, 2026-12-24)."""
+
+    def __init__(self, graph, launches: list) -> None:
+        import warp as wp
+
+        self.graph, self.launches, self._capture_launch = graph, launches, wp.capture_launch
+
+    def __call__(self) -> None:
+        self._capture_launch(self.graph)
 
 
 def topology_arrays(device, variant: str, dim: int) -> list:
