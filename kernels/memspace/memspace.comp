@@ -60,8 +60,8 @@ layout(std430, binding = 1) readonly buffer Perm { uint perm[]; };
 #define COALESCED_READ(acc, k) { if (p < positions) acc += xv[p]; p += step; }
 #define RANDOM_READ(acc, k) { if (p < n) acc += x[perm[p]]; p += step; }
 // The same reads for a work-item whose last position is in range (all but the tail's): NVIDIA's GL
-// compiler issues guarded loads one at a time (the guarded coalesced walk read 1.51 TB/s on an H100,
-// the unguarded read ceiling 2.86), so the common case takes a loop with no bounds checks.
+// compiler issues guarded loads one at a time (kernels/reduce/reduce.comp, WHOLE_CHUNK, has the
+// measured effect), so the common case takes a loop with no bounds checks.
 #define COALESCED_READ_WHOLE(acc, k) { acc += xv[p]; p += step; }
 #define RANDOM_READ_WHOLE(acc, k) { acc += x[perm[p]]; p += step; }
 #define LAST_POSITION (p + uint(ITEMS - 1) * step)

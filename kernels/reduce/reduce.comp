@@ -135,8 +135,9 @@ void write_group_result(uint group, float value) {
 #endif
 // Whether every element a work-item folds is in range (its last one is its largest). Such a
 // work-item (all but the tail's) takes a loop with no bounds checks: NVIDIA's GL compiler issues
-// guarded loads one at a time, so the guarded loop read 2.28 TB/s on an H100 against 2.86 for the
-// unguarded read ceiling; NVIDIA's OpenCL compiler batches either.
+// guarded loads one at a time. On an H100 at 2^28 (both at full clock) the unguarded loop took
+// coarsened strided from 0.849 to 0.490 ms and subgroup from 0.858 to 0.490; NVIDIA's OpenCL
+// compiler batches either.
 #define WHOLE_CHUNK(gid, stride) (ELEMENT(gid, ITEMS_PER_THREAD - 1, stride) < n)
 
 #if defined(KERNEL_ATOMIC)
