@@ -2,7 +2,8 @@
 stands only when every round agrees. Synthetic rounds for the rule; live runs for the whole path:
 two runs of the same code confirm no slower cell at 10%, and a slowdown of about 1.3x planted in
 one OpenCL kernel (a kernels tree given by --kernel-dir; 1.35x strided, 1.45x contiguous on PoCL
-at 2^24) is confirmed."""
+at 2^24) is confirmed. Paired rounds (one process, both sides' kernels in turns): the same code
+confirms no slower cell, and about 1.3x planted in GLSL's vec4 reduce is caught at 10 %."""
 
 from __future__ import annotations
 
@@ -89,6 +90,68 @@ def test_a_real_slowdown_hidden_under_a_noise_floor_is_a_suspect_and_caught():
     [row, _] = confirm.confirm([hidden, quiet], run_here([cell()]), run_here([cell(), cell("reduce/y")]), 0.1,
                                rounds=3, measurer=measure)
     assert row.verdict == "slower" and "first same" in row.reason
+
+
+def paired_rounds(ratios, base=MS):
+    """Paired rounds (commands/paired.py's output for one cell): each process's turns a side."""
+    return [{"A": [base * 1.2, base, base * 1.1], "B": [base * r * 1.3, base * r, base * r * 1.05]} for r in ratios]
+
+
+def test_paired_rounds_all_beyond_one_and_past_the_threshold_are_confirmed():
+    row = suspect(verdict="same", ratio=1.3, p=0.11, floor=4.13)
+    confirm._judge_paired(row, paired_rounds([1.28, 1.31, 1.33]), threshold=0.10)
+    assert row.verdict == "slower" and row.extra["confirmed"] and row.extra["paired_ratios"] == pytest.approx(
+        [1.28, 1.31, 1.33])
+    assert row.reason.startswith("confirmed (first same B/A 1.300, floor 413%): 3 rounds, A's and B's kernels")
+
+
+def test_one_paired_round_of_five_against_does_not_hide_a_real_slowdown_but_two_do():
+    row = suspect(verdict="same", ratio=1.1, p=0.3, floor=1.0)
+    confirm._judge_paired(row, paired_rounds([1.43, 1.64, 0.98, 1.61, 1.49]), threshold=0.10)  # llvmpipe, a 1.3 x plant
+    assert row.verdict == "slower" and "1 against" in row.reason
+    row = suspect(verdict="same", ratio=1.1, p=0.3, floor=1.0)
+    confirm._judge_paired(row, paired_rounds([1.43, 0.97, 0.98, 1.61, 1.49]), threshold=0.10)
+    assert row.verdict == "same" and "2 against" in row.reason
+    row = suspect(verdict="same", ratio=1.1, p=0.3, floor=1.0)
+    confirm._judge_paired(row, paired_rounds([1.43, 0.98, 1.61]), threshold=0.10)  # under 5 rounds: all must agree
+    assert row.verdict == "same"
+
+
+def test_paired_rounds_of_the_same_code_are_not_a_regression():
+    for ratios in ([0.97, 1.04, 1.02], [1.12, 1.14, 0.99], [1.06, 1.08, 1.07]):  # one below 1; all within 10 %
+        row = suspect(verdict="slower", ratio=1.4)
+        confirm._judge_paired(row, paired_rounds(ratios), threshold=0.10)
+        assert row.verdict == "same" and row.extra["confirmed"] is False, (ratios, row.reason)
+
+
+def test_a_paired_round_that_did_not_measure_leaves_the_verdict_unconfirmed():
+    row = suspect()
+    confirm._judge_paired(row, [*paired_rounds([1.3]), {"error": "B's kernels do not verify: max error 3"}], 0.10)
+    assert row.verdict == "slower" and row.extra["confirmed"] is None
+    assert row.reason.endswith("not confirmed: a paired round did not measure: B's kernels do not verify: max error 3")
+
+
+def test_paired_suspects_take_a_difference_the_first_test_could_not_call_or_could_not_see():
+    hidden = suspect(verdict="same", ratio=1.31, p=0.11, floor=0.08)  # beyond 10 %, not significant
+    blind = suspect(verdict="same", ratio=0.81, p=0.2, floor=1.40)  # llvmpipe's 1.3 x plant, one first look
+    within = suspect(verdict="same", ratio=1.05, p=0.11, floor=0.08)  # within 10 % and seen clearly
+    assert confirm.suspects([hidden, blind, within], 0.10) == []
+    assert confirm.suspects([hidden, blind, within], 0.10, paired=True) == [hidden, blind]
+
+
+def test_two_first_paired_rounds_within_half_the_threshold_end_the_cell_there(monkeypatch):
+    cells = [cell("reduce/x"), cell("reduce/y")]
+    calls = []
+
+    def fake(root, cs, kernel_dirs, seed, scratch):
+        calls.append([c["key"] for c in cs])
+        return {c["key"]: paired_rounds([1.3 if c["key"] == "reduce/x" else 1.02])[0] for c in cs}
+
+    monkeypatch.setattr(confirm, "measure_paired", fake)
+    codes = [confirm.Code("A", ROOT, "this checkout"), confirm.Code("B", ROOT, "this checkout")]
+    found = confirm._measure_paired_rounds(codes, cells, 1, 5, 0.10, ROOT, lambda text: None)
+    assert calls == [["reduce/x", "reduce/y"]] * 2 + [["reduce/x"]] * 3
+    assert len(found["reduce/x"]) == 5 and len(found["reduce/y"]) == 2
 
 
 def test_code_not_at_hand_leaves_the_verdict_marked_unconfirmed():
@@ -188,6 +251,76 @@ def test_a_planted_slowdown_is_confirmed(runs):
     others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
     assert vec4 and others
     assert any(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
+        [(c["verdict"], c["reason"]) for c in vec4]
+    assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]
+    assert result.returncode == 1
+
+
+# ---- live, paired: the same gpgpu package, a planted GLSL kernel (llvmpipe here, any GL in CI) -----------
+# strided only: re-reading its own contiguous chunk is cheap from cache, so there the plant is 1.1-1.4 x
+GLSL_MATRIX = (LIVE_MATRIX.replace('backends = ["opencl"]', 'backends = ["glsl"]')
+               .replace('n = ["2^24"]', 'n = ["2^20"]')
+               .replace('access = ["strided", "contiguous"]', 'access = ["strided"]'))
+GLSL_VEC4_TAIL = """        if (i < n) acc = COMBINE(acc, LOAD(i));
+    }
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (gid == 0u) value = scalar_tail(value);"""
+# The plant: a work-item's loads once again, in a dependent chain: 1.26-1.46 x the vec4 kernel's time
+# on llvmpipe at 2^20, measured in separate runs whose own spread for unchanged code was 15 %; paired
+# rounds read it 1.32-1.42 in most processes and ~0.96 in about one of eight. PLANT_REPEATS = 1 is
+# that plant: the test below caught it in 8 of 8 trials on this VM (2026-12-25). CI takes 2 (the
+# loads twice again), so a run where two processes in five miss the plant cannot fail CI.
+PLANT_REPEATS = 2
+GLSL_PLANTED = """        if (i < n) acc = COMBINE(acc, LOAD(i));
+    }
+    float planted = 0.0;  // the loads again, kept alive by a test that is never true
+    for (int k = 0; k < PLANT_REPEATS * ITEMS_PER_THREAD; ++k) {
+        uint i = ELEMENT(gid, k, stride);
+        if (i < n) planted = planted * 1.0001 + LOAD(i).x;
+    }
+    float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
+    if (planted == 12345.678) value += 1e-30;
+    if (gid == 0u) value = scalar_tail(value);"""
+
+
+@pytest.fixture(scope="module")
+def glsl_runs(tmp_path_factory):
+    if backends.availability("glsl") is not None:
+        pytest.skip(f"GLSL is not available here: {backends.availability('glsl')}")
+    tmp = tmp_path_factory.mktemp("confirm-glsl")
+    planted = tmp / "kernels"
+    shutil.copytree(ROOT / "kernels", planted)
+    source = (planted / "reduce" / "reduce.comp").read_text()
+    assert source.count(GLSL_VEC4_TAIL) == 1, "the GLSL vec4 kernel changed: update the planted slowdown"
+    (planted / "reduce" / "reduce.comp").write_text(
+        source.replace(GLSL_VEC4_TAIL, GLSL_PLANTED.replace("PLANT_REPEATS", str(PLANT_REPEATS))))
+    matrix, db = tmp / "m.toml", tmp / "r.sqlite"
+    matrix.write_text(GLSL_MATRIX)
+    for extra in ([], [], ["--kernel-dir", str(planted)]):
+        made = gpgpu("run", "--matrix", str(matrix), "--no-ceilings", "--db", str(db), *extra)
+        assert made.returncode == 0, made.stderr
+    return db
+
+
+def test_paired_rounds_of_the_same_code_confirm_no_slower_cell(glsl_runs):
+    result = gpgpu("compare", f"{glsl_runs}#1", f"{glsl_runs}#2", "--fail-on", "slower:10%", "--confirm", "5",
+                   "--json")
+    data = json.loads(result.stdout)
+    assert not [c for c in data["cells"] if c["verdict"] == "slower"], [c["reason"] for c in data["cells"]]
+    assert result.returncode == 0, result.stderr
+
+
+def test_paired_rounds_catch_a_planted_slowdown_at_10_percent(glsl_runs):
+    """A slowdown planted in one kernel is caught at --fail-on slower:10% (see PLANT_REPEATS: about
+    1.3 x is caught in most trials here, the CI plant is larger), where rounds of whole processes
+    (the OpenCL case above) need about 2.5 x on this VM."""
+    result = gpgpu("compare", f"{glsl_runs}#1", f"{glsl_runs}#3", "--fail-on", "slower:10%", "--confirm", "5",
+                   "--json")
+    cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
+    vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
+    others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
+    assert vec4 and others
+    assert all(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
         [(c["verdict"], c["reason"]) for c in vec4]
     assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]
     assert result.returncode == 1

@@ -117,7 +117,9 @@ def test_a_measured_cell_keeps_its_telemetry_and_the_tables_mark_it_throttled(tm
     params.update(n=4096, op="sum")
     cell = Cell("reduce", "library", device.info.slug, tuple(params.items()))
     inputs = spec.make_inputs(cell.p, np.random.default_rng(1))
-    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(990, 1980, 990)))
+    # the warm-up reads 990, launches a batch and reads 1980; the window then sees both, however few
+    # samples its thread takes
+    sampler, _ = telemetry.sampler_for(H100, FakeNVML(sm_clocks=(990, 1980)))
     config = MeasureConfig(warmup=1, min_samples=3, max_samples=5, budget_s=0.01, end_to_end_budget_s=0.0)
     record = measure(cell, spec, device, inputs, spec.reference(cell.p, inputs), config, sampler)
     assert record["status"] == "verified", record.get("reason")

@@ -14,6 +14,12 @@ round of one side is beyond every round of the other and the median rounds diffe
 threshold, the way the first comparison pointed. Where only one side's code is at hand, that
 side is measured again and judged against the other side's stored samples; where neither is, the
 verdict stands, marked unconfirmed.
+
+Where both runs' code is one gpgpu package (their kernels trees may differ), the rounds are paired
+instead (commands/paired.py): one process builds both sides of each cell and times them in turns,
+so a process's slow or fast state no longer decides the verdict. Every cell whose medians differ
+beyond the threshold is then a suspect, and so is every cell whose first look was blind to a change
+of the threshold's size (its noise floor above it); the first two paired rounds screen them.
 """
 
 from __future__ import annotations
@@ -146,16 +152,24 @@ def measure_in(code: Code, cells: list[dict[str, Any]], seed: int, scratch: Path
 
 # ---- judging ---------------------------------------------------------------------------------------
 
-def suspects(rows: list[compare.Row], threshold: float) -> list[compare.Row]:
+def suspects(rows: list[compare.Row], threshold: float, paired: bool = False) -> list[compare.Row]:
     """The rows worth measuring again: those called slower or faster, and those whose difference
     was significant and beyond the threshold but inside a noise floor that a disturbed run raised
-    (a real slowdown on a noisy machine hides there)."""
+    (a real slowdown on a noisy machine hides there). `paired`: also every row whose medians differ
+    beyond the threshold, significant or not, and every row whose noise floor was above the
+    threshold. Paired rounds tell a change from the machine, so they are worth spending where one
+    run's noise hid the test (on llvmpipe a 1.3 x planted slowdown read p = 0.11 under a 413 % noise
+    floor in one pair of runs, and B/A 0.81 under 140 % in another)."""
     out = []
     for r in rows:
         d = r.decision
-        masked = (r.verdict == "same" and d is not None and d.ratio is not None and d.p_value is not None
-                  and d.p_value < compare.ALPHA and (d.ratio > 1 + threshold or d.ratio < 1 / (1 + threshold)))
-        if r.verdict in FLAGGED or masked:
+        significant = d is not None and d.p_value is not None and d.p_value < compare.ALPHA
+        masked = (r.verdict == "same" and d is not None and d.ratio is not None and (paired or significant)
+                  and (d.ratio > 1 + threshold or d.ratio < 1 / (1 + threshold)))
+        # paired: also a cell whose first look was blind to a change of the threshold's size (its noise
+        # floor above the threshold), whichever way its medians fell
+        blind = paired and r.verdict == "same" and d is not None and d.floor is not None and d.floor > threshold
+        if r.verdict in FLAGGED or masked or blind:
             out.append(r)
     return out
 
@@ -164,8 +178,7 @@ def confirm(rows: list[compare.Row], run_a: dict[str, Any], run_b: dict[str, Any
             rounds: int = DEFAULT_ROUNDS, measurer: Measurer | None = None,
             on_progress: Callable[[str], None] | None = None) -> list[compare.Row]:
     """The rows, with each suspect one re-judged from fresh samples (module docstring)."""
-    flagged = suspects(rows, threshold)
-    if not flagged:
+    if not suspects(rows, threshold, paired=True):
         return rows
     say = on_progress or (lambda text: None)
     scratch = Path(tempfile.mkdtemp(prefix="gpgpu-confirm-"))
@@ -173,10 +186,19 @@ def confirm(rows: list[compare.Row], run_a: dict[str, Any], run_b: dict[str, Any
     try:
         for code in codes:
             say(f"{code.side}'s code: {code.how}")
+        paired = measurer is None and paired_codes(codes)
+        flagged = suspects(rows, threshold, paired)
+        if not flagged:
+            return rows
         cells_b = {c["key"]: c for c in run_b["cells"]}
         cells = [cells_b[r.key] for r in flagged]
-        measurer = measurer or (lambda code, cs, seed, where: measure_in(
-            code, cs, seed, where, (run_b.get("matrix") or {}).get("measure")))
+        settings = (run_b.get("matrix") or {}).get("measure")
+        if paired:
+            pairs = _measure_paired_rounds(codes, cells, run_b.get("seed") or 0, rounds, threshold, scratch, say)
+            for row in flagged:
+                _judge_paired(row, pairs.get(row.key) or [{"error": "not measured"}], threshold)
+            return rows
+        measurer = measurer or (lambda code, cs, seed, where: measure_in(code, cs, seed, where, settings))
         fresh = _measure_rounds(codes, cells, run_b.get("seed") or 0, rounds, scratch, measurer, say)
         cells_a = {c["key"]: c for c in run_a["cells"]}
         for row in flagged:
@@ -197,6 +219,101 @@ def _measure_rounds(codes: list[Code], cells, seed: int, rounds: int, scratch: P
             say(f"round {i + 1}/{rounds}: {len(cells)} cells with {code.side}'s code")
             fresh[code.side].append(measurer(code, cells, seed, scratch / f"{code.side}{i}"))
     return fresh
+
+
+def paired_codes(codes: list[Code]) -> bool:
+    """Whether both runs' code is at hand as one gpgpu package (the kernels trees may differ): then
+    one process can build both sides and time them in turns (commands/paired.py)."""
+    a, b = codes
+    return a.root is not None and b.root is not None and a.root == b.root
+
+
+def measure_paired(root: Path, cells: list[dict[str, Any]], kernel_dirs: tuple[str | None, str | None], seed: int,
+                   scratch: Path) -> dict[str, Any]:
+    """One process of commands/paired.py from `root`: both sides of each cell, in turns."""
+    scratch.mkdir(parents=True, exist_ok=True)
+    spec, out = scratch / "paired.json", scratch / "paired-out.json"
+    spec.write_text(json.dumps({"cells": cells, "kernel_dirs": list(kernel_dirs), "seed": seed}))
+    out.unlink(missing_ok=True)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", "gpgpu.commands.paired", str(spec), str(out)], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=ROUND_TIMEOUT_S, check=False)
+    if not out.exists():
+        raise RuntimeError(f"paired re-measuring failed: {(done.stderr or done.stdout).strip()[-200:]}")
+    return json.loads(out.read_text())
+
+
+def _measure_paired_rounds(codes: list[Code], cells, seed: int, rounds: int, threshold: float, scratch: Path,
+                           say) -> dict[str, list[dict[str, Any]]]:
+    """{cell key: its paired rounds}. The first two rounds screen: a cell whose ratio is within half
+    the threshold in both gets no more rounds (its verdict is "same" from them), so a noisy run's
+    many blind cells cost two rounds each. Two, because on llvmpipe about one process in eight ran a
+    1.3 x planted slowdown at B/A 0.95-0.97, as if the change were not there."""
+    kernel_dirs = (codes[0].kernel_dir, codes[1].kernel_dir)
+    found: dict[str, list[dict[str, Any]]] = {c["key"]: [] for c in cells}
+    for i in range(rounds):
+        say(f"round {i + 1}/{rounds}: {len(cells)} cells, A's and B's kernels in turns in one process")
+        for key, pair in measure_paired(codes[0].root, cells, kernel_dirs, seed, scratch / f"paired{i}").items():
+            found[key].append(pair)
+        if i == 1:
+            cells = [c for c in cells if any(_beyond_half(pair, threshold) for pair in found[c["key"]])]
+            if not cells:
+                break
+    return found
+
+
+def _beyond_half(pair: dict[str, Any], threshold: float) -> bool:
+    if "error" in pair:
+        return False
+    ratio = _turn_ratio(pair)
+    return ratio > 1 + threshold / 2 or ratio < 1 / (1 + threshold / 2)
+
+
+def _turn_ratio(pair: dict[str, Any]) -> float:
+    """One paired round's B/A: the median over its turns of B's fastest sample over A's in the same
+    turn (the two halves of a turn see the same stretch of the machine's time). On llvmpipe at 2^20,
+    6 processes of the same code read 0.95-1.01 this way, where each side's fastest sample over all
+    turns read 0.93-1.05 (a rare fast sample decides a minimum); 4 of a 1.3 x plant 1.32-1.42."""
+    return _median([b / a for a, b in zip(pair["A"], pair["B"])])
+
+
+def _judge_paired(row: compare.Row, pairs: list[dict[str, Any]], threshold: float) -> None:
+    """The verdict from paired rounds: each process timed A and B in turns, so its ratio B/A
+    (_turn_ratio) is one observation free of the process's own state. A verdict stands when the
+    median ratio is beyond the threshold and the rounds agree on the side of 1: all of them, or all
+    but one from 5 rounds on (on llvmpipe one process in five can hide a real 1.3 x: rounds
+    1.43/1.64/0.98/1.61/1.49; the same code's rounds stay within about 0.95-1.01, so the threshold
+    on the median is what keeps it "same"). The paired rounds set the direction, not the first
+    look: on llvmpipe a run of a 1.3 x planted slowdown first read B/A 0.81, then 1.20-1.47."""
+    errors = [p["error"] for p in pairs if "error" in p]
+    if errors:
+        return _unconfirmed(row, f"a paired round did not measure: {errors[0]}")
+    ratios = [_turn_ratio(p) for p in pairs]
+    ratio = _median(ratios)
+    direction = "slower" if ratio > 1 else "faster"
+    against = sum(1 for r in ratios if (r <= 1 if direction == "slower" else r >= 1))
+    agree = against <= (1 if len(ratios) >= 5 else 0)
+    beyond = ratio > 1 + threshold if direction == "slower" else ratio < 1 / (1 + threshold)
+    confirmed = agree and beyond
+    detail = (f"{len(ratios)} rounds, A's and B's kernels in turns in each process: B/A {ratio:.3f} (median round); "
+              f"per round {'/'.join(f'{r:.3f}' for r in ratios)}, {against} against; "
+              f"{'apart' if confirmed else 'overlapping or within'}")
+    _settle(row, direction, confirmed, ratio, detail, [min(p["A"]) for p in pairs], [min(p["B"]) for p in pairs],
+            paired_ratios=ratios)
+
+
+def _settle(row: compare.Row, direction: str, confirmed: bool, ratio: float, detail: str, best_a: list[float],
+            best_b: list[float], **extra) -> None:
+    """Write the re-judged verdict into the row, keeping the first comparison's beside it."""
+    first = row.decision
+    was = f"first {row.verdict}" + (f" B/A {first.ratio:.3f}, floor {first.floor:.0%}"
+                                     if first and first.ratio and first.floor is not None else "")
+    row.extra.update(first={"verdict": row.verdict, **(first.__dict__ if first else {})}, confirmed=confirmed,
+                     fastest_a=best_a, fastest_b=best_b, ratio=ratio, **extra)
+    row.median_a, row.median_b = _median(best_a), _median(best_b)
+    row.decision = compare.Decision(direction if confirmed else "same", detail, ratio=ratio)
+    row.verdict = direction if confirmed else "same"
+    row.reason = f"{'confirmed' if confirmed else 'not reproduced'} ({was}): {detail}"
 
 
 def _rejudge(row: compare.Row, codes: list[Code], fresh, cell_a, cell_b, threshold: float) -> None:
@@ -241,14 +358,7 @@ def _judge_fresh(row: compare.Row, pool_a: list[list[float]], pool_b: list[list[
     detail = (f"{len(pool_b)} rounds, {how}: B/A {ratio:.3f} (median round's fastest sample); fastest per round "
               f"A {_ms_list(best_a)} ms, B {_ms_list(best_b)} ms; {'apart' if confirmed else 'overlapping or within'} "
               f"(by chance {chance:.2g})")
-    was = f"first {row.verdict}" + (f" B/A {first.ratio:.3f}, floor {first.floor:.0%}"
-                                     if first and first.ratio and first.floor is not None else "")
-    row.extra.update(first={"verdict": row.verdict, **(first.__dict__ if first else {})}, confirmed=confirmed,
-                     fastest_a=best_a, fastest_b=best_b, ratio=ratio)
-    row.median_a, row.median_b = _median(best_a), _median(best_b)
-    row.decision = compare.Decision(direction if confirmed else "same", detail, ratio=ratio)
-    row.verdict = direction if confirmed else "same"
-    row.reason = f"{'confirmed' if confirmed else 'not reproduced'} ({was}): {detail}"
+    _settle(row, direction, confirmed, ratio, detail, best_a, best_b)
 
 
 def _ms_list(values: list[float]) -> str:

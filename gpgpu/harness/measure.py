@@ -91,11 +91,11 @@ def _verify_and_time(cell, workload, device, launch: Launch, inputs, reference, 
     if not before.ok:
         return {**out, "status": "failed", "reason": f"verification failed before timing: {before.detail}"}
     if sampler is None:
-        samples, walls = _time_kernel(device, launch, config)
+        samples, walls = time_kernel(device, launch, config)
     else:
         warmed = warm_clocks(device, launch, sampler, config.clock_warmup_s)
         with sampler.window() as window:
-            samples, walls = _time_kernel(device, launch, config)
+            samples, walls = time_kernel(device, launch, config)
         out["telemetry"] = window.summary(launches=len(samples) + config.warmup)
         if warmed:
             out["telemetry"]["clock_warmup"] = warmed
@@ -165,7 +165,7 @@ def warm_clocks(device, launch: Launch, sampler, limit_s: float, batch: int = 8)
             "seconds": time.perf_counter() - start}
 
 
-def _time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[float], list[float]]:
+def time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[float], list[float]]:
     """Device-timer samples, and the wall clock around each (the timer cross-check)."""
     for _ in range(config.warmup):
         if launch.reset:
