@@ -269,7 +269,8 @@ GLSL_VEC4_TAIL = """        if (i < n) acc = COMBINE(acc, LOAD(i));
 # on llvmpipe at 2^20, measured in separate runs whose own spread for unchanged code was 15 %; paired
 # rounds read it 1.32-1.42 in most processes and ~0.96 in about one of eight. PLANT_REPEATS = 1 is
 # that plant: the test below caught it in 8 of 8 trials on this VM (2026-12-25). CI takes 2 (the
-# loads twice again), so a run where two processes in five miss the plant cannot fail CI.
+# loads twice again: 1.20-1.44 in 3 paired processes, its other turns' reads hit the cache), a
+# margin on the 10 % threshold, not a different kind of change.
 PLANT_REPEATS = 2
 GLSL_PLANTED = """        if (i < n) acc = COMBINE(acc, LOAD(i));
     }
