@@ -158,8 +158,10 @@ def warm_clocks(device, launch: Launch, sampler, limit_s: float, batch: int = 8)
             if launch.reset:
                 launch.reset()
             launch.run()
+            launches += 1
+            if time.perf_counter() - start >= limit_s:  # a slow kernel's batch stops at the limit too
+                break
         device.synchronize()
-        launches += batch
         now = sampler.sm_mhz()
     return {"sm_mhz_before": before, "sm_mhz_after": now, "launches": launches,
             "seconds": time.perf_counter() - start}
