@@ -217,22 +217,28 @@ PLANTED = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     if (planted == 12345.678f) value += 1e-30f;"""
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    if backends.availability("opencl") is not None:
-        pytest.skip(f"OpenCL is not available here: {backends.availability('opencl')}")
-    tmp = tmp_path_factory.mktemp("confirm")
+def planted_runs(tmp: Path, backend: str, kernel: str, anchor: str, planted_text: str, matrix_text: str) -> Path:
+    """Three runs of `matrix_text` in one database: this checkout twice, then a kernels tree whose
+    kernels/<kernel> has `anchor` replaced by the planted slowdown (skipped without `backend`)."""
+    if backends.availability(backend) is not None:
+        pytest.skip(f"{backend} is not available here: {backends.availability(backend)}")
     planted = tmp / "kernels"
     shutil.copytree(ROOT / "kernels", planted)
-    source = (planted / "reduce" / "reduce.cl").read_text()
-    assert source.count(VEC4_LOOP_END) == 1, "the vec4 kernel changed: update the planted slowdown"
-    (planted / "reduce" / "reduce.cl").write_text(source.replace(VEC4_LOOP_END, PLANTED))
+    source = (planted / kernel).read_text()
+    assert source.count(anchor) == 1, f"kernels/{kernel} changed: update the planted slowdown"
+    (planted / kernel).write_text(source.replace(anchor, planted_text))
     matrix, db = tmp / "m.toml", tmp / "r.sqlite"
-    matrix.write_text(LIVE_MATRIX)
+    matrix.write_text(matrix_text)
     for extra in ([], [], ["--kernel-dir", str(planted)]):
         made = gpgpu("run", "--matrix", str(matrix), "--no-ceilings", "--db", str(db), *extra)
         assert made.returncode == 0, made.stderr
     return db
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    return planted_runs(tmp_path_factory.mktemp("confirm"), "opencl", "reduce/reduce.cl", VEC4_LOOP_END, PLANTED,
+                        LIVE_MATRIX)
 
 
 def test_the_same_code_twice_confirms_no_slower_cell(runs):
@@ -286,21 +292,8 @@ GLSL_PLANTED = """        if (i < n) acc = COMBINE(acc, LOAD(i));
 
 @pytest.fixture(scope="module")
 def glsl_runs(tmp_path_factory):
-    if backends.availability("glsl") is not None:
-        pytest.skip(f"GLSL is not available here: {backends.availability('glsl')}")
-    tmp = tmp_path_factory.mktemp("confirm-glsl")
-    planted = tmp / "kernels"
-    shutil.copytree(ROOT / "kernels", planted)
-    source = (planted / "reduce" / "reduce.comp").read_text()
-    assert source.count(GLSL_VEC4_TAIL) == 1, "the GLSL vec4 kernel changed: update the planted slowdown"
-    (planted / "reduce" / "reduce.comp").write_text(
-        source.replace(GLSL_VEC4_TAIL, GLSL_PLANTED.replace("PLANT_REPEATS", str(PLANT_REPEATS))))
-    matrix, db = tmp / "m.toml", tmp / "r.sqlite"
-    matrix.write_text(GLSL_MATRIX)
-    for extra in ([], [], ["--kernel-dir", str(planted)]):
-        made = gpgpu("run", "--matrix", str(matrix), "--no-ceilings", "--db", str(db), *extra)
-        assert made.returncode == 0, made.stderr
-    return db
+    return planted_runs(tmp_path_factory.mktemp("confirm-glsl"), "glsl", "reduce/reduce.comp", GLSL_VEC4_TAIL,
+                        GLSL_PLANTED.replace("PLANT_REPEATS", str(PLANT_REPEATS)), GLSL_MATRIX)
 
 
 def test_paired_rounds_of_the_same_code_confirm_no_slower_cell(glsl_runs):

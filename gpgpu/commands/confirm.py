@@ -165,7 +165,7 @@ def suspects(rows: list[compare.Row], threshold: float, paired: bool = False) ->
         d = r.decision
         significant = d is not None and d.p_value is not None and d.p_value < compare.ALPHA
         masked = (r.verdict == "same" and d is not None and d.ratio is not None and (paired or significant)
-                  and (d.ratio > 1 + threshold or d.ratio < 1 / (1 + threshold)))
+                  and _outside(d.ratio, threshold))
         # paired: also a cell whose first look was blind to a change of the threshold's size (its noise
         # floor above the threshold), whichever way its medians fell
         blind = paired and r.verdict == "same" and d is not None and d.floor is not None and d.floor > threshold
@@ -192,12 +192,12 @@ def confirm(rows: list[compare.Row], run_a: dict[str, Any], run_b: dict[str, Any
             return rows
         cells_b = {c["key"]: c for c in run_b["cells"]}
         cells = [cells_b[r.key] for r in flagged]
-        settings = (run_b.get("matrix") or {}).get("measure")
         if paired:
             pairs = _measure_paired_rounds(codes, cells, run_b.get("seed") or 0, rounds, threshold, scratch, say)
             for row in flagged:
                 _judge_paired(row, pairs.get(row.key) or [{"error": "not measured"}], threshold)
             return rows
+        settings = (run_b.get("matrix") or {}).get("measure")
         measurer = measurer or (lambda code, cs, seed, where: measure_in(code, cs, seed, where, settings))
         fresh = _measure_rounds(codes, cells, run_b.get("seed") or 0, rounds, scratch, measurer, say)
         cells_a = {c["key"]: c for c in run_a["cells"]}
@@ -263,10 +263,12 @@ def _measure_paired_rounds(codes: list[Code], cells, seed: int, rounds: int, thr
 
 
 def _beyond_half(pair: dict[str, Any], threshold: float) -> bool:
-    if "error" in pair:
-        return False
-    ratio = _turn_ratio(pair)
-    return ratio > 1 + threshold / 2 or ratio < 1 / (1 + threshold / 2)
+    return "error" not in pair and _outside(_turn_ratio(pair), threshold / 2)
+
+
+def _outside(ratio: float, threshold: float) -> bool:
+    """Whether a ratio B/A is slower or faster by more than the threshold."""
+    return ratio > 1 + threshold or ratio < 1 / (1 + threshold)
 
 
 def _turn_ratio(pair: dict[str, Any]) -> float:

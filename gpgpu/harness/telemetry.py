@@ -72,7 +72,7 @@ class Sampler:
     def sample(self) -> dict[str, float | None]:
         nvml, h = self.nvml, self.handle
         power_mw = self._read(nvml.nvmlDeviceGetPowerUsage, h)
-        return {"sm_mhz": self._read(nvml.nvmlDeviceGetClockInfo, h, nvml.NVML_CLOCK_SM),
+        return {"sm_mhz": self.sm_mhz(),
                 "mem_mhz": self._read(nvml.nvmlDeviceGetClockInfo, h, nvml.NVML_CLOCK_MEM),
                 "power_w": power_mw / 1e3 if power_mw is not None else None,
                 "temperature_c": self._read(nvml.nvmlDeviceGetTemperature, h, nvml.NVML_TEMPERATURE_GPU)}
