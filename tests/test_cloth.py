@@ -17,7 +17,7 @@ from conftest import open_all
 
 from gpgpu import backends, cli, workloads
 from gpgpu.errors import Skip
-from gpgpu.workloads.cloth import model
+from gpgpu.workloads.cloth import gravity_reference, model
 from gpgpu.workloads.spec import Cell
 
 SPEC = workloads.get("cloth")
@@ -257,6 +257,55 @@ def test_numpy_library_is_warps_benchmark_cloth_numpy_bit_for_bit():
         assert SPEC.check(cell, inputs, SPEC.reference(params, inputs), got[variant]).ok
     for name in ("x", "v"):
         assert np.array_equal(got["library"][name], got["warp-example"][name])
+
+
+def test_warp_benchmark_script_runs_as_its_simulate_at_its_own_gravity():
+    """cloth/warp-example on Warp is benchmark_cloth_warp.py's WpIntegrator: the timed frame (its
+    launches without the read-back) equals its own simulate() bit for bit (warp:cpu's atomics run
+    in order), and it is checked against a reference at its built-in g = -9.81, which it matches
+    far closer than ours at -9.8."""
+    device = device_of("warp")
+    params = params_of("warp-example", dim=17, substeps=16)
+    inputs = SPEC.make_inputs(params, None)
+    cell = Cell("cloth", "warp-example", device.info.slug, tuple(params.items()))
+    try:
+        launch = SPEC.setup_for("warp-example", "warp")(cell, device, inputs)
+    except Skip as skip:
+        pytest.skip(skip.reason)
+    launch.reset()
+    timed = run_once(launch, device)
+    launch.reset()
+    launch.end_to_end()
+    whole = launch.outputs()
+    for name in ("x", "v"):
+        assert np.array_equal(timed[name], whole[name])
+    reference = SPEC.reference(params, inputs)
+    assert timed["gravity"] == -9.81 and SPEC.check(cell, inputs, reference, timed).ok
+    own_g = gravity_reference(params, inputs, reference, -9.81)
+    vy = timed["v"][:, 1]
+    # 0.01 m/s^2 over a frame (1/60 s) is 1.7e-4 m/s of every free particle's vertical velocity:
+    # inside the bound, but plain beside the rounding against the reference at the script's own g
+    assert np.median(np.abs(vy - own_g["v"][:, 1])) < 0.01 * np.median(np.abs(vy - reference["v"][:, 1]))
+
+
+def test_jax_benchmark_script_is_run_as_shipped():
+    """benchmark_cloth_jax.py's JxIntegrator reads Array.device_buffer, gone from current jax: the
+    cell is skipped with the script's own error, not replaced by a fixed copy of it."""
+    device = device_of("jax")
+    import jax.numpy as jnp
+
+    params = params_of("warp-example", dim=8, substeps=16)
+    inputs = SPEC.make_inputs(params, None)
+    cell = Cell("cloth", "warp-example", device.info.slug, tuple(params.items()))
+    setup = SPEC.setup_for("warp-example", "jax")
+    if hasattr(jnp.zeros(1), "device_buffer"):  # an old jax: the script runs, and its check must fail
+        launch = setup(cell, device, inputs)
+        launch.reset()
+        launch.run()
+        assert not SPEC.check(cell, inputs, SPEC.reference(params, inputs), launch.outputs()).ok
+    else:
+        with pytest.raises(Skip, match="device_buffer"):
+            setup(cell, device, inputs)
 
 
 # ---- gpgpu simulate ------------------------------------------------------------------------

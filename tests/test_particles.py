@@ -266,3 +266,30 @@ def test_simulation_twenty_steps(backend, variant):
         assert sim.radius == pytest.approx(M.Model(1000).radius) and sim.name
     finally:
         sim.close()
+
+
+def test_warp_example_is_example_dems_step_on_our_particles():
+    """particles/warp-example runs Warp's own example_dem kernels on the cell's particles: a step
+    moves them by the example's integrate (x' = x + v' dt at its dt = 1/3840, exactly), every
+    timed step starts again from the cell's state (so two steps after a reset agree bit for bit),
+    and the finite state passes the baseline's check while a NaN fails it."""
+    device = device_of("warp")
+    from gpgpu.workloads.particles import warp as impl
+
+    n = 2000
+    cell = Cell("particles", "warp-example", device.info.slug, (("n", n),))
+    inputs = inputs_for(n)
+    launch = impl.setup_example(cell, device, inputs)  # its setup ran one step from the inputs
+    first = launch.outputs()
+    launch.reset()
+    launch.run()
+    device.synchronize()
+    again = launch.outputs()
+    assert np.array_equal(first["x"], again["x"]) and np.array_equal(first["v"], again["v"])
+    assert not np.array_equal(first["v"], inputs["v"]), "gravity and the contacts should act"
+    dt = np.float32(1.0 / 60.0 / 64.0)
+    assert np.array_equal(first["x"], inputs["x"] + first["v"] * dt)
+    assert SPEC.check(cell, inputs, {}, first).ok
+    first["x"][3, 1] = np.nan
+    assert not SPEC.check(cell, inputs, {}, first).ok
+    assert launch.launch_shape["radius"] == pytest.approx(M.Model(n).radius)

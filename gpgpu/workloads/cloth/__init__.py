@@ -19,7 +19,9 @@ whose arguments are set once in OpenCL, programs and buffers bound once a frame 
 as a float4 per particle (`layout=aos`, a GPU's one 16-byte load) or as rows of x, y, z, w
 (`layout=soa`, what PoCL vectorises across work-items; llvmpipe measures faster with aos). The
 baselines: benchmark_cloth_numpy's formulation (np.add.at scatter, float32; `library`) and the
-installed warp package's benchmark_cloth_numpy.py class itself (`warp-example`), timed alike.
+installed warp package's benchmark_cloth_<api>.py integrators themselves (`warp-example`: NumPy's,
+Warp's, CuPy's and jax's, each on its own backend), timed alike; torch's needs a torch backend this
+suite does not have (and a CUDA torch does not fit the GPU box's offline bundle).
 `xpbd` integrates the same cloth another way (below): its own reference and bound.
 
 Check. Every output must be finite; the inverse masses (x.w) and the pinned particles' positions and
@@ -136,9 +138,11 @@ VARIANTS = [
     Variant("library", "benchmark_cloth_numpy's formulation in float32 NumPy: the spring list evaluated "
             "vectorised, np.add.at scattering the forces, then the Euler step (and the collider's "
             "projection), per frame returning the positions", baseline=True),
-    Variant("warp-example", "the installed warp package's examples/benchmarks/benchmark_cloth_numpy.py "
-            "NpIntegrator itself, loaded by path, on this cloth (g = -9.8 there as here; no collider)",
-            baseline=True),
+    Variant("warp-example", "the installed warp package's examples/benchmarks/benchmark_cloth_<api>.py "
+            "integrator of this backend itself, loaded by path, on this cloth (no collider): NumPy's "
+            "NpIntegrator, Warp's WpIntegrator (its g is -9.81: checked against a reference at that g), "
+            "CuPy's CpIntegrator, jax's JxIntegrator; its end-to-end time is the script's simulate(), "
+            "read-back included", baseline=True),
 ]
 
 
@@ -159,6 +163,8 @@ class Cloth(Workload):
         xpbd = self.variant(cell.variant).has("xpbd")
         if xpbd:
             reference = xpbd_reference(cell.p, inputs, reference)
+        elif "gravity" in outputs:  # a baseline with its own g built in (benchmark_cloth_warp.py: -9.81)
+            reference = gravity_reference(cell.p, inputs, reference, float(outputs["gravity"]))
         return check_state(cell.p["dim"], cell.p["substeps"], inputs, reference, outputs,
                            self.variant(cell.variant).tolerance, xpbd)
 
@@ -183,6 +189,18 @@ class Cloth(Workload):
 def gravity_of(inputs: dict) -> float:
     """The model's g, unless the inputs carry another (the tests' force-balance case: 0)."""
     return float(inputs.get("gravity", model.GRAVITY))
+
+
+def gravity_reference(params: dict, inputs: dict, reference: dict, gravity: float) -> dict:
+    """The float64 reference of the cell's inputs under another g, computed once and kept in the
+    reference dict (as xpbd_reference does); the cell's own where g is the inputs'."""
+    if gravity == gravity_of(inputs):
+        return reference
+    key = ("gravity", gravity, params["substeps"])
+    if key not in reference:
+        x, v = model.advance64(inputs["x"], inputs["v"], params["dim"], params["substeps"], None, gravity)
+        reference[key] = {"x": x, "v": v}
+    return reference[key]
 
 
 def xpbd_reference(params: dict, inputs: dict, reference: dict) -> dict:

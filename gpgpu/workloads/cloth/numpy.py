@@ -16,8 +16,6 @@ state: `reset` (untimed) copies it back into the arrays the frame updates in pla
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import types
 from pathlib import Path
 
@@ -26,9 +24,10 @@ import numpy as np
 from gpgpu.errors import Skip
 from gpgpu.workloads.cloth import model
 from gpgpu.workloads.cloth.geometry import bits
+from gpgpu.workloads.shared import warp_examples
 from gpgpu.workloads.spec import Cell, Launch
 
-EXAMPLE = Path("examples") / "benchmarks" / "benchmark_cloth_numpy.py"
+EXAMPLE = "examples/benchmarks/benchmark_cloth_numpy.py"
 
 
 def spring_arrays(dim: int) -> dict[str, np.ndarray]:
@@ -120,22 +119,18 @@ def state(positions, velocities, x0, v0) -> dict[str, np.ndarray]:
 
 
 def example_module() -> types.ModuleType:
-    """warp's examples/benchmarks/benchmark_cloth_numpy.py, loaded from the installed package by
-    path (it imports NumPy only); Skip where warp or the file is missing."""
-    spec = importlib.util.find_spec("warp")
-    if spec is None or not spec.origin:
-        raise Skip("warp-lang is not installed: this cell runs its examples/benchmarks/benchmark_cloth_numpy.py")
-    path = Path(spec.origin).parent / EXAMPLE
-    if not path.is_file():
-        raise Skip(f"the installed warp package has no {EXAMPLE} ({path})")
-    name = "gpgpu_warp_example_benchmark_cloth_numpy"
-    if name in sys.modules:
-        return sys.modules[name]
-    loader = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(loader)
-    loader.loader.exec_module(module)
-    sys.modules[name] = module
-    return module
+    """warp's examples/benchmarks/benchmark_cloth_numpy.py (it imports NumPy only)."""
+    return warp_examples.load(EXAMPLE)
+
+
+def require_benchmark_cell(p: dict, inputs: dict, script: str) -> None:
+    """Skip a cell that warp's benchmark_cloth scripts cannot run: they have no collider, and each
+    has its own g built in (-9.8, or -9.81 in benchmark_cloth_warp.py: its check then uses a
+    reference at that g), so inputs carrying another g (the tests' force balance at 0) are out."""
+    if p["collider"] != "off":
+        raise Skip(f"warp's {Path(script).name} has no collider")
+    if "gravity" in inputs and float(inputs["gravity"]) != model.GRAVITY:
+        raise Skip(f"warp's {Path(script).name} has its own g built in, not {float(inputs['gravity'])}")
 
 
 def example_cloth(dim: int, x0: np.ndarray, v0: np.ndarray) -> types.SimpleNamespace:
@@ -149,10 +144,7 @@ def example_cloth(dim: int, x0: np.ndarray, v0: np.ndarray) -> types.SimpleNames
 
 def setup_example(cell: Cell, device, inputs: dict) -> Launch:
     p = cell.p
-    if p["collider"] != "off":
-        raise Skip("warp's benchmark_cloth_numpy.py has no collider")
-    if float(inputs.get("gravity", model.GRAVITY)) != -9.8:
-        raise Skip("warp's benchmark_cloth_numpy.py has g = -9.8 built in")
+    require_benchmark_cell(p, inputs, EXAMPLE)
     module = example_module()
     x0, v0 = inputs["x"], inputs["v"]
     cloth = example_cloth(p["dim"], x0, v0)

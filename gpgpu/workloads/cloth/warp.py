@@ -20,7 +20,7 @@ import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
-from gpgpu.workloads.cloth import gravity_of, model
+from gpgpu.workloads.cloth import benchmark_scripts, gravity_of, model
 from gpgpu.workloads.cloth.geometry import (
     check_launch,
     constants,
@@ -190,7 +190,8 @@ def topology_arrays(device, variant: str, dim: int) -> list:
     return []
 
 
-IMPLEMENTATIONS = {name: setup for name in ("scatter-atomic", "gather-csr", "stencil", "xpbd")}
+IMPLEMENTATIONS = {**{name: setup for name in ("scatter-atomic", "gather-csr", "stencil", "xpbd")},
+                   "warp-example": benchmark_scripts.setup_warp}  # benchmark_cloth_warp.py's WpIntegrator
 UNSUPPORTED = {"stencil-local": "not written for Warp: Warp has no addressable shared memory in SIMT kernels, only "
                                 "block-wide tiles (a halo tile would be a 2-D wp.tile_load per block read back "
                                 "element by element, one thread per block on warp:cpu); the stencil variant reads "

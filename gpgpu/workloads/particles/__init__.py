@@ -49,6 +49,10 @@ neighbour order is fixed):
   the oracle of the neighbour search, O(N^2).
 - library: the vectorised NumPy float32 step (grid by argsort, each unordered pair once over the
   half neighbourhood, forces summed by bincount): the competitor.
+- warp-example (warp backend): one step of Warp's unmodified examples/core/example_dem.py on this
+  cell's particles and radius (its HashGrid, built at 5 radii, its contact and integrate kernels,
+  its constants): the GPU bar's side-by-side baseline. Its model is its own (cohesion, friction,
+  ground plane), so its check asks for a finite state only.
 Axis layout: aos (float4 position and velocity, w unused) or soa (x, y, z planes of n floats each).
 
 Check (model.reference_step states and justifies it): per particle, max over components of
@@ -96,6 +100,9 @@ VARIANTS = [
             "the oracle of the neighbour search", LAYOUT, traits=frozenset({"local"})),
     Variant("library", "vectorised NumPy float32: grid by argsort, each unordered pair once, forces "
             "summed with bincount", baseline=True),
+    Variant("warp-example", "one step of Warp's unmodified examples/core/example_dem.py (HashGrid at 5 "
+            "radii, its apply_forces and integrate) on this cell's particles and radius, its own "
+            "constants: the side-by-side baseline (warp backend only)", baseline=True),
 ]
 
 STATE_BYTES = 24  # position and velocity, three float32 each
@@ -118,6 +125,9 @@ class Particles(Workload):
             return Check(False, math.inf, math.inf, 0.0,
                          f"cell-list overflow: {overflow} particles did not fit capacity {p.get('capacity')}")
         got_x, got_v = np.asarray(outputs["x"]), np.asarray(outputs["v"])
+        if outputs.get("own_state"):  # warp-example: Warp's example_dem model, not ours
+            ok = got_x.shape == (n, 3) and bool(np.isfinite(got_x).all() and np.isfinite(got_v).all())
+            return Check(ok, 0.0, 0.0, 0.0, "" if ok else "Warp's example_dem step gave non-finite or misshapen state")
         if got_x.shape != (n, 3) or got_v.shape != (n, 3):
             return Check(False, math.inf, math.inf, 0.0, f"outputs of shape {got_x.shape} / {got_v.shape}, "
                          f"want ({n}, 3)")

@@ -148,3 +148,4 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 
 
 IMPLEMENTATIONS = {name: setup for name in COLLIDE}
+UNSUPPORTED = {"warp-example": "Warp's example_dem runs on the warp backend only"}

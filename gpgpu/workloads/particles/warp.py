@@ -1,4 +1,5 @@
-"""particles in NVIDIA Warp (kernels/particles/particles_warp.py), on the plan every language shares.
+"""particles in NVIDIA Warp (kernels/particles/particles_warp.py), on the plan every language shares;
+and the warp-example baseline: one step of Warp's own, unmodified examples/core/example_dem.py.
 
 Warp runs a CPU kernel on one thread (effective block_dim 1): local_size means nothing there (the
 harness runs the first value swept). The sorted grid's build is the shared one
@@ -12,6 +13,7 @@ import numpy as np
 
 from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.workloads.shared import uniform_grid_warp as uniform_grid
+from gpgpu.workloads.shared import warp_examples
 from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.particles.geometry import (
@@ -25,6 +27,7 @@ from gpgpu.workloads.particles.geometry import (
     stored_shape,
     unpack_state,
 )
+from gpgpu.workloads.particles import model as particle_model
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNELS = "particles/particles_warp.py"
@@ -150,4 +153,56 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
                        {**pl.launch_shape(), "block_dim": st.block_dim}, recorded=True)
 
 
-IMPLEMENTATIONS = {name: setup for name in VARIANTS}
+# ---- warp-example: Warp's own example_dem, unmodified ----------------------------------------------
+EXAMPLE = "examples/core/example_dem.py"
+GRID_DIM = 128  # the example's HashGrid(128, 128, 128)
+
+
+def setup_example(cell: Cell, device, inputs: dict) -> Launch:
+    """One step of Warp's example_dem on this cell's particles: its HashGrid built at its own cell
+    size (5 radii), its apply_forces (cohesive contacts, friction and ground, queried within 5
+    radii) and integrate kernels, launched as its simulate() launches them, with its constants
+    (stiffness, damping, friction, mass, dt: read off an Example) and this cell's n, state and
+    radius r. Its model is not ours (no walls, collider or wind; cohesion), so the check asks
+    only that its state stays finite: a timing baseline. Each timed step starts from the cell's
+    state (`reset`, untimed), since the example's kernels update x and v in place.
+
+    The example itself rebuilds its grid once a frame of 64 substeps, which its 5-radius query
+    margin allows; this cell builds it every step, as every grid variant of ours does."""
+    import warp as wp
+
+    mod = warp_examples.load(EXAMPLE)
+    n = int(cell.p["n"])
+    radius = particle_model.model_for(cell.p).radius
+    with wp.ScopedDevice(device.dev):
+        ex = mod.Example(stage_path=None)  # its constants; its own particles are replaced below
+        x0 = wp.array(inputs["x"], dtype=wp.vec3)
+        v0 = wp.array(inputs["v"], dtype=wp.vec3)
+        x, v, f = wp.empty_like(x0), wp.empty_like(v0), wp.zeros_like(v0)
+        grid = wp.HashGrid(GRID_DIM, GRID_DIM, GRID_DIM)
+    cell_size = radius * (ex.grid_cell_size / ex.point_radius)
+    gravity = (0.0, -9.8, 0.0)  # the example passes this literal to integrate
+
+    def reset() -> None:
+        wp.copy(x, x0)
+        wp.copy(v, v0)
+
+    def step() -> None:
+        grid.build(x, cell_size)
+        wp.launch(mod.apply_forces, dim=n, inputs=[grid.id, x, v, f, radius, ex.k_contact, ex.k_damp,
+                                                   ex.k_friction, ex.k_mu], device=device.dev)
+        wp.launch(mod.integrate, dim=n, inputs=[x, v, f, gravity, ex.sim_dt, ex.inv_mass], device=device.dev)
+
+    reset()
+    step()  # loads the example's module, untimed
+    device.synchronize()
+
+    def outputs() -> dict:
+        return {"x": x.numpy().copy(), "v": v.numpy().copy(), "own_state": True}
+
+    return Launch(run=step, outputs=outputs, reset=reset,
+                  launch_shape={"call": f"warp {EXAMPLE}: HashGrid.build (cell {ex.grid_cell_size / ex.point_radius:g} "
+                                        "radii) + apply_forces + integrate", "n": n, "radius": radius})
+
+
+IMPLEMENTATIONS = {**{name: setup for name in VARIANTS}, "warp-example": setup_example}

@@ -8,9 +8,6 @@ sorts (cell id, index) pairs with Warp's own wp.utils.radix_sort_pairs."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,6 +16,7 @@ from gpgpu.backends import kernelsrc, occupancy
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.shared import uniform_grid_warp as uniform_grid
+from gpgpu.workloads.shared import warp_examples
 from gpgpu.workloads.shared.stepping import step_launch
 from gpgpu.workloads.spec import Cell, Launch
 from gpgpu.workloads.sph import model as sph_model
@@ -189,21 +187,8 @@ last_example = None  # the latest Example set up (tests)
 
 
 def example_module():
-    """warp/examples/core/example_sph.py of the installed warp, loaded from its file (the examples
-    are not an importable package in every warp release)."""
-    import warp
-
-    path = Path(warp.__file__).resolve().parent / EXAMPLE
-    if not path.is_file():
-        raise Skip(f"this warp ({warp.__version__}) ships no {EXAMPLE}")
-    name = "gpgpu_warp_example_sph"
-    module = sys.modules.get(name)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # Warp resolves a kernel's module through sys.modules
-        spec.loader.exec_module(module)
-    return module
+    """warp/examples/core/example_sph.py of the installed warp, loaded from its file."""
+    return warp_examples.load(EXAMPLE)
 
 
 def setup_example(cell: Cell, device, inputs: dict) -> Launch:
