@@ -32,7 +32,7 @@ def glsl_device():
 def make_cell(device, variant: str, **overrides) -> Cell:
     params = {"size": 64, "radius": 1, "data": "normal", "input": "random", "pixel": "rgba8",
               "host_memory": "copy", "group": "8x8", "weights": "global", "items_per_thread": 1, "strip_rows": 16,
-              **overrides}
+              "row_loads": "shared", **overrides}
     return Cell("blur", variant, device.info.slug, tuple({a: params[a] for a in BLUR.variant_axes(variant)}.items()))
 
 
@@ -131,7 +131,8 @@ def test_rgba8_output_is_poisoned_before_the_first_launch():
 @pytest.mark.parametrize("strip", [1, 7, 128])
 @pytest.mark.parametrize("pixel, items", [("r32f", 1), ("r32f", 3), ("rgba32f", 3)])
 @pytest.mark.parametrize("data", ["integer", "normal"])
-def test_sliding_private_equals_separable_global(data, pixel, items, strip):
+@pytest.mark.parametrize("row_loads", ["shared", "per-tap"])
+def test_sliding_private_equals_separable_global(data, pixel, items, strip, row_loads):
     """The same row taps and column taps in the same order as separable-global, through a private
     window instead of an intermediate buffer: the stored floats are the same, bit for bit (integer
     data is also exact against the float64 reference). A 100-pixel side with group 8x8: neither
@@ -139,7 +140,7 @@ def test_sliding_private_equals_separable_global(data, pixel, items, strip):
     device = glsl_device()
     rng = np.random.default_rng(11)
     cell = make_cell(device, "sliding-private", size=100, radius=8, data=data, pixel=pixel,
-                     items_per_thread=items, strip_rows=strip)
+                     items_per_thread=items, strip_rows=strip, row_loads=row_loads)
     inputs = BLUR.make_inputs(cell.p, rng)
     got, _, launch = blur(device, cell, inputs["image"], inputs["weights64"])
     base = make_cell(device, "separable-global", size=100, radius=8, data=data, pixel=pixel, items_per_thread=items)

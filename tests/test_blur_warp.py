@@ -24,7 +24,8 @@ pytestmark = pytest.mark.skipif(not WARP_SLUGS, reason="no Warp device here")
 
 def make_cell(slug: str, variant: str, **overrides) -> Cell:
     params = {"size": 64, "radius": 8, "data": "normal", "input": "random", "pixel": "r32f",
-              "host_memory": "copy", "group": "16x8", "weights": "global", "items_per_thread": 1, "strip_rows": 16, **overrides}
+              "host_memory": "copy", "group": "16x8", "weights": "global", "items_per_thread": 1, "strip_rows": 16,
+              "row_loads": "shared", **overrides}
     return Cell("blur", variant, slug, tuple((a, params[a]) for a in BLUR.variant_axes(variant)))
 
 
@@ -155,12 +156,13 @@ def test_linear_sampling_records_its_fetches_and_tolerance(slug):
     (1, 100, 2, "compile-time"),  # a strip longer than the image: one strip per column of pixels
     (8, 16, 16, "global"),  # the widest window: 17 x 16 slots
 ])
-def test_sliding_private_equals_separable_global_bit_for_bit(slug, pixel, radius, strip, items, weights):
+@pytest.mark.parametrize("row_loads", ["shared", "per-tap"])
+def test_sliding_private_equals_separable_global_bit_for_bit(slug, pixel, radius, strip, items, weights, row_loads):
     """The same taps in the same order, the row sums kept in registers instead of a float32
     image: not a bit may change, whatever the strip, items or weights mode, and the strips
     cover the image (no poisoned pixel left)."""
     axes = {"pixel": pixel, "radius": radius, "items_per_thread": items, "weights": weights}
-    cell = make_cell(slug, "sliding-private", strip_rows=strip, **axes)
+    cell = make_cell(slug, "sliding-private", strip_rows=strip, row_loads=row_loads, **axes)
     inputs = seeded_inputs(cell)
     want, _ = blur(make_cell(slug, "separable-global", **axes), inputs)
     got, shape = blur(cell, inputs)

@@ -319,16 +319,37 @@ void blur_fused_local(const __global stored_t* src, __global stored_t* dst, WEIG
 // blurs one new input row and sums the TAPS it holds. The same taps in the same order as
 // separable-global, so the results match it.
 #ifdef STRIP_ROWS
-// The row blur of input row yy at x0..x0+ITEMS-1 as one vector: unclamped vector loads in the
-// interior; per pixel with clamped columns at the image's left and right edges.
+// The row blur of input row yy at x0..x0+ITEMS-1 as one vector, unclamped in the interior: the
+// ITEMS outputs share one load of their TAPS + ITEMS - 1 input pixels (row_loads=shared: ITEMS +
+// 2r loads), or each tap is one vector load of ITEMS pixels (ROW_PER_TAP: ITEMS (2r + 1) pixels
+// loaded, each vector at an offset a GPU cannot load as one wide access). Per pixel with clamped
+// columns at the image's edges.
 inline lanes_t row_blur(const __global stored_t* src, int yy, int x0, int width, WEIGHTS_PARAM) {
     const __global stored_t* row = src + (size_t)yy * width * CHANNELS;
-    lanes_t total = (lanes_t)(0.0f);
+#if ROW_PER_TAP
     if (row_interior(x0, width)) {
+        lanes_t total = (lanes_t)(0.0f);
         #pragma unroll
         for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * VLOAD_STORED(row + (x0 + i - RADIUS) * CHANNELS);
         return total;
     }
+#else
+    if (row_interior(x0, width)) {
+        // each output sums its TAPS in separable-global's order, so the results are the same bits
+        pixel_t window[TAPS + ITEMS - 1];
+        #pragma unroll
+        for (int i = 0; i < TAPS + ITEMS - 1; ++i) window[i] = PIX_LOAD(row, x0 + i - RADIUS);
+        float shared_pixels[LANES];
+        #pragma unroll
+        for (int o = 0; o < ITEMS; ++o) {
+            pixel_t sum = (pixel_t)(0.0f);
+            #pragma unroll
+            for (int i = 0; i < TAPS; ++i) sum += WEIGHT(i) * window[o + i];
+            MID_STORE(shared_pixels, o, sum);
+        }
+        return VLOAD_PRIVATE(shared_pixels);
+    }
+#endif
     float pixels[LANES];
     for (int o = 0; o < ITEMS; ++o) {
         pixel_t sum = (pixel_t)(0.0f);

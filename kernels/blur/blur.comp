@@ -248,14 +248,27 @@ void main() {
 PIXEL window[TAPS][ITEMS];  // window[(head + j) % TAPS][k]: row blur of input row y - RADIUS + j
 
 // Row blur of input row yy at x0..x0+ITEMS-1 into window[slot]: unclamped loads in the
-// interior, clamped columns at the left and right edges (KERNEL_ROWS).
+// interior, clamped columns at the left and right edges (KERNEL_ROWS). The ITEMS outputs share
+// one load of the WINDOW pixels (row_loads=shared), or each output loads its own TAPS (ROW_PER_TAP).
 void blur_row_into(int slot, int x0, int yy) {
-    if (x0 >= RADIUS && x0 + ITEMS - 1 + RADIUS < width) {
+    const bool interior = x0 >= RADIUS && x0 + ITEMS - 1 + RADIUS < width;
+#if ROW_PER_TAP
+    for (int k = 0; k < ITEMS; ++k) {
+        PIXEL total = PIXEL(0.0);
+        for (int i = 0; i < TAPS; ++i) {
+            const int x = x0 + k + i - RADIUS;
+            total += WEIGHT(i) * LOAD(interior ? x : clamp_index(x, width), yy);
+        }
+        window[slot][k] = total;
+    }
+#else
+    if (interior) {
         for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(x0 + i - RADIUS, yy);
     } else {
         for (int i = 0; i < WINDOW; ++i) win[i] = LOAD(clamp_index(x0 + i - RADIUS, width), yy);
     }
     for (int k = 0; k < ITEMS; ++k) window[slot][k] = window_sum(k);
+#endif
 }
 
 void main() {

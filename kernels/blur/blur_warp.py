@@ -393,10 +393,14 @@ def tile_kernels(radius: int, mode: str, baked: Baked | None, gx: int,
 
 def window_type(radius: int, pixel: str, items: int) -> Any:
     """sliding-private's private window: TAPS row-blurred values for each of `items` pixels,
-    slot j * items + o holding input row y - radius + j of pixel o. A float32 vector for r32f,
-    a (TAPS * items) x 4 float32 matrix (one vec4 row per slot) for RGBA. Fixed-size value types
-    indexed by constants only (every loop over them is unrolled), so they compile to registers."""
-    slots = (2 * radius + 1) * items
+    slot j * items + o holding input row y - radius + j of pixel o."""
+    return slots_type((2 * radius + 1) * items, pixel)
+
+
+def slots_type(slots: int, pixel: str) -> Any:
+    """`slots` pixel values in registers: a float32 vector for r32f, a slots x 4 float32 matrix
+    (one vec4 row per slot) for RGBA. Fixed-size value types indexed by constants only (every
+    loop over them is unrolled), so they compile to registers."""
     if pixel == "r32f":
         return vector_type(slots)
     return wp.types.matrix(shape=(slots, 4), dtype=wp.float32)
@@ -404,12 +408,14 @@ def window_type(radius: int, pixel: str, items: int) -> Any:
 
 @functools.cache
 def sliding_kernels(radius: int, mode: str, baked: Baked | None = None, pixel: str = "r32f",
-                    items: int = 1) -> dict[str, Any]:
+                    items: int = 1, shared_loads: bool = True) -> dict[str, Any]:
     """blur_sliding_private of blur.cl: one kernel, no intermediate image, no shared memory.
     Thread (strip, column) = wp.tid() walks down `strip` output rows (a runtime argument) for
     its `items` consecutive pixels (compile-time: it sizes the window) and keeps the last TAPS
     row-blurred values of each pixel in a private window (window_type). Per output row it shifts
-    the window by one row, blurs one new input row into the last slot and sums the TAPS slots:
+    the window by one row, blurs one new input row into the last slot (in the interior the items'
+    row blurs share one load of their taps + items - 1 input pixels unless shared_loads is off,
+    row_loads=per-tap: then each blurs its own taps) and sums the TAPS slots:
     the same taps in the same order as blur_rows + blur_columns, so the result equals
     separable-global bit for bit. The 2r rows above the strip are blurred first (the prologue is
     the same loop, without the store). Every loop over taps, items or window slots has a
@@ -419,9 +425,10 @@ def sliding_kernels(radius: int, mode: str, baked: Baked | None = None, pixel: s
     taps, WT, weight = 2 * radius + 1, w.arg_type, _weight_func(w)
     IT, VT = p.image, p.value
     WIN = window_type(radius, pixel, items)
+    ROW = slots_type(taps + items - 1, pixel)  # the input pixels the `items` row blurs share
     slots = taps * items
     kept = slots - items  # slots that survive a shift by one row
-    name = _module_name("sliding", radius, mode, baked, f"_{pixel}_i{items}")
+    name = _module_name("sliding", radius, mode, baked, f"_{pixel}_i{items}" + ("" if shared_loads else "_per_tap"))
 
     @wp.func
     def row_blur(src: IT, yy: int, x: int, width: int, weights: WT) -> VT:
@@ -449,9 +456,21 @@ def sliding_kernels(radius: int, mode: str, baked: Baked | None = None, pixel: s
             for k in range(wp.static(kept)):
                 window[k] = window[k + items]
             yy = wp.clamp(y + radius, 0, height - 1)
-            for o in range(wp.static(items)):
-                if x0 + o < width:
-                    window[kept + o] = row_blur(src, yy, x0 + o, width, weights)
+            if wp.static(shared_loads) and x0 >= radius and x0 + items - 1 + radius < width:
+                # interior: the items' row blurs share one load of their taps + items - 1 input
+                # pixels (blur.cl's row_blur), each summed in row_blur's order: the same bits
+                row = ROW()
+                for i in range(wp.static(taps + items - 1)):
+                    row[i] = as_value(src[yy, x0 + i - radius])
+                for o in range(wp.static(items)):
+                    blurred = VT(0.0)
+                    for i in range(wp.static(taps)):
+                        blurred += weight(weights, i) * row[o + i]
+                    window[kept + o] = blurred
+            else:
+                for o in range(wp.static(items)):
+                    if x0 + o < width:
+                        window[kept + o] = row_blur(src, yy, x0 + o, width, weights)
             if y >= y0:
                 for o in range(wp.static(items)):
                     if x0 + o < width:

@@ -46,6 +46,10 @@ AXES = [
          help="consecutive output pixels along x each work-item writes (the group covers width x items)"),
     Axis("strip_rows", "int", (64,), minimum=1, maximum=2**13, role="launch",
          help="sliding-private: output rows each work-item walks down"),
+    Axis("row_loads", "str", ("shared",), choices=("shared", "per-tap"), role="memory",
+         help="sliding-private's row blurs: shared: a work-item's items_per_thread outputs share one load of "
+              "their 2r + items input pixels into registers; per-tap: every output loads its own 2r + 1 taps "
+              "(OpenCL: one vector load of the items' taps at a time)"),
 ]
 
 LAUNCH_AXES = ("group", "weights", "items_per_thread")
@@ -62,7 +66,7 @@ VARIANTS = [
             traits=frozenset({"local", "single-pass"})),
     Variant("sliding-private", "one kernel, no intermediate image, no local memory: each work-item walks "
             "down a strip of strip_rows rows keeping the last 2r+1 row-blurred values in private memory "
-            "(registers)", LAUNCH_AXES + ("strip_rows",), traits=frozenset({"single-pass"})),
+            "(registers)", LAUNCH_AXES + ("strip_rows", "row_loads"), traits=frozenset({"single-pass"})),
     Variant("image", "both passes read through the texture unit (image2d_t / sampler2D / Texture2D), "
             "clamp-to-edge sampling", LAUNCH_AXES, traits=frozenset({"image"})),
     # hardware bilinear filtering keeps 8 fractional bits of the sample position

@@ -59,6 +59,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     strip = _strip_rows(cell)
     if cell.variant == "sliding-private":
         base["STRIP_ROWS"] = strip
+        base["ROW_PER_TAP"] = int(cell.p["row_loads"] == "per-tap")
         device.require_loop(sliding_loop_iterations(cell.p["radius"], items, strip), "sliding-private's strip")
     programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
                 for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]

@@ -109,6 +109,7 @@ def _defines(cell: Cell, inputs: dict, taps: np.ndarray, gx: int, gy: int, items
                LANES=CHANNELS[pixel] * items)
     if cell.variant == "sliding-private":
         out["STRIP_ROWS"] = cell.p["strip_rows"]
+        out["ROW_PER_TAP"] = int(cell.p["row_loads"] == "per-tap")
     if WORKLOAD.trait(cell, "linear"):
         out["MERGED"] = len(taps)
         if cell.p["weights"] == "compile-time":

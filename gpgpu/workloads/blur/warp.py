@@ -125,7 +125,7 @@ def _kernels(cell: Cell, values: np.ndarray, gx: int, gy: int, pixel: str, items
     elif WORKLOAD.trait(cell, "linear"):
         table = blur_warp.linear_kernels(r, mode, baked, pixel)
     elif cell.variant == "sliding-private":
-        table = blur_warp.sliding_kernels(r, mode, baked, pixel, items)
+        table = blur_warp.sliding_kernels(r, mode, baked, pixel, items, cell.p["row_loads"] == "shared")
     else:
         table = blur_warp.simt_kernels(r, mode, baked, pixel)
     return [table[name] for name in PASSES[cell.variant]]
