@@ -133,6 +133,29 @@ def test_fill_then_download_and_the_timer(slug):
 
 
 @pytest.mark.parametrize("slug", KERNEL_SLUGS)
+def test_download_into_a_given_array_fills_that_array(slug):
+    """download(out=...) writes the array the caller keeps (a frame's read-back buffer), on every
+    path: Warp CUDA copies into it directly (_copy_into, tried here on warp:cpu, where download
+    itself takes the general path), everything else through a host copy."""
+    device = open_all()[slug]
+    buffer = device.empty((4096,), np.float32)
+    device.fill(buffer, 1.5, 4096)
+    out = np.zeros(4096, np.float32)
+    assert device.download(buffer, (4096,), np.float32, out=out) is out and np.all(out == 1.5)
+    if slug.startswith("warp:"):
+        import warp as wp
+
+        again = np.zeros(4096, np.float32)
+        assert device._copy_into(again, buffer) and np.all(again == 1.5)
+        device.fill(buffer, -2.0, 4096)
+        assert device._copy_into(again, buffer) and np.all(again == -2.0), "the cached view sees the new data"
+        vec = wp.zeros(1024, dtype=wp.vec4, device=device.dev)
+        assert device._copy_into(np.ones(4096, np.float32), vec)
+        assert not device._copy_into(np.zeros(4095, np.float32), vec), "a size mismatch takes the general path"
+        assert not device._copy_into(np.zeros(4096, np.float64), buffer)
+
+
+@pytest.mark.parametrize("slug", KERNEL_SLUGS)
 def test_kernel_report_names_the_kernel(slug):
     from gpgpu.workloads.ceiling import defines
     from gpgpu.workloads.spec import Cell

@@ -120,6 +120,7 @@ class WarpDevice(Device):
         self.wp = _wp()
         self.dev = dev
         self.is_cuda = bool(dev.is_cuda)
+        self._host_views: dict[int, tuple] = {}  # download's target wrapped as a CPU wp.array
         self._events: tuple[Any, Any] | None = None
         self._loaded: set[tuple[str, int]] = set()
         self.info = self._describe()
@@ -274,6 +275,8 @@ class WarpDevice(Device):
         target.fill_(value)
 
     def download(self, array, shape, dtype, out: np.ndarray | None = None) -> np.ndarray:
+        if out is not None and self.is_cuda and self._copy_into(out, array):
+            return out
         data = array.numpy()
         if out is not None:
             np.copyto(out.reshape(-1), data.reshape(-1).astype(dtype, copy=False))
@@ -281,6 +284,27 @@ class WarpDevice(Device):
         if self.is_cuda:  # already a fresh host copy
             return data.astype(dtype, copy=False).reshape(shape)
         return np.array(data, dtype=dtype, copy=True).reshape(shape)  # a view of live memory
+
+    def _copy_into(self, out: np.ndarray, array) -> bool:
+        """Copy a CUDA array straight into the host array `out` (wrapped once as a CPU wp.array
+        without a copy), as benchmark_cloth_warp.py reads its positions back each frame. Where
+        `out` does not match the array's bytes, False: download's general path, whose .numpy()
+        allocates a host array every call (~1 ms a frame for 4 MB on an H100, measured
+        2026-12-25, against 0.35 ms for the benchmark's copy into a standing array)."""
+        wp = self.wp
+        cached = self._host_views.get(id(out))
+        if cached is None or cached[0] is not out or cached[1].dtype != array.dtype:
+            width = getattr(array.dtype, "_length_", 1)
+            if (array.ndim != 1 or not out.flags.c_contiguous or out.dtype != np.float32
+                    or array.dtype not in (wp.float32, wp.vec4) or out.size != array.size * width):
+                return False
+            host = wp.array(out.reshape((array.size, width)) if width > 1 else out.reshape(-1),
+                            dtype=array.dtype, device="cpu", copy=False)
+            self._host_views = {id(out): (out, host)}  # the latest only: one cell's frame buffer
+            cached = (out, host)
+        wp.copy(cached[1], array)
+        self.synchronize()
+        return True
 
     def view(self, array, dtype) -> Any:
         """The same memory seen with another Warp dtype (float32 x 4n -> wp.vec4 x n)."""
