@@ -188,6 +188,20 @@ def test_roofline_png_is_a_real_image():
     assert pixels.shape[0] > 300 and pixels.shape[1] > 500 and pixels.std() > 0.05  # drawn, not blank
 
 
+def test_roofline_legend_keys_each_backend_and_workload_once():
+    """Cells are keyed by colour (backend) and marker (workload) apart: 3 backends x 4 workloads
+    make 7 entries, not 12 (a GPU run of five backends and 14 workloads squashed the axes with 60)."""
+    devices = {f"{b}:gpu": "gpu:box" for b in ("opencl", "glsl", "warp")}
+    cells = [c for slug in devices for c in (ceiling(slug, "read", 20.0), ceiling(slug, "fma", 50.0))]
+    cells += [cell(slug, workload=w, n=2**20 + i) for slug in devices for i, w in
+              enumerate(("reduce", "blur", "scan", "sort"))]
+    line = data.rooflines(run_of(cells, devices))[0]
+    labels = [label for _, label in plots._point_keys(line)]
+    assert labels[:3] == ["opencl cells (4)", "glsl cells (4)", "warp cells (4)"]
+    assert sorted(labels[3:]) == ["blur (3)", "reduce (3)", "scan (3)", "sort (3)"]
+    assert len({plots._marker(line, w) for w in ("reduce", "blur", "scan", "sort")}) == 4
+
+
 def test_occupancy_png_draws_rates_and_the_theoretical_occupancy_axis():
     import matplotlib.image
 

@@ -19,7 +19,8 @@ DPI = 100
 BACKEND_ORDER = ("opencl", "glsl", "warp", "numpy", "jax", "cupy", "opencv", "scipy")
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#7f7f7f", "#9467bd", "#8c564b", "#e377c2", "#17becf",
            "#bcbd22", "#ff7f0e")
-MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*")  # one per workload, in the run's order
+# one per workload, in the run's order: as many as the suite has workloads, so none repeats
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p", "d", "8", "H", "1", "2", "3", "4", "+")
 KIND_STYLES = {"read": "-", "copy": "--"}
 
 
@@ -64,16 +65,37 @@ def roofline_png(line: Roofline) -> bytes:
     for (backend, workload), group in _by_backend_workload(line).items():
         ax.scatter([p.intensity for p in group], [p.gflops for p in group], s=28, alpha=0.8,
                    color=backend_colour(backend), marker=_marker(line, workload),
-                   edgecolors="black", linewidths=0.4, label=f"{backend} {workload} cells ({len(group)})")
+                   edgecolors="black", linewidths=0.4)
     ax.set_xlim(lo, hi)
     _plain_log_ticks(ax)
     ax.set_xlabel("arithmetic intensity (flop / byte of compulsory traffic)")
     ax.set_ylabel("achieved GFLOP/s")
     ax.set_title(f"roofline: {line.hardware}")
     ax.grid(True, which="both", alpha=0.25)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: the cells stay visible
+    handles, labels = ax.get_legend_handles_labels()
+    keys = _point_keys(line)
+    # outside the axes, the roofs then a colour per backend and a marker per workload (not one entry
+    # per pair: a GPU run of every workload in five backends made 60 entries and squashed the axes)
+    ax.legend(handles + [h for h, _ in keys], labels + [k for _, k in keys], fontsize=7, ncol=2,
+              loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _png(fig)
+
+
+def _point_keys(line: Roofline) -> list[tuple[Any, str]]:
+    """Legend entries for the cells: each backend's colour (a filled circle) and each workload's
+    marker (grey), with their cell counts."""
+    from matplotlib.lines import Line2D
+
+    def key(marker: str, colour: str) -> Any:
+        return Line2D([], [], ls="", marker=marker, markersize=6, color=colour, markeredgecolor="black",
+                      markeredgewidth=0.4)
+
+    order = {b: i for i, b in enumerate(BACKEND_ORDER)}
+    backends = sorted({p.backend for p in line.points}, key=lambda b: (order.get(b, len(order)), b))
+    workloads = [w for w in line.workloads if any(p.workload == w for p in line.points)]
+    count = {name: sum(1 for p in line.points if name in (p.backend, p.workload)) for name in backends + workloads}
+    return ([(key("o", backend_colour(b)), f"{b} cells ({count[b]})") for b in backends]
+            + [(key(_marker(line, w), "#bbbbbb"), f"{w} ({count[w]})") for w in workloads])
 
 
 def _cache_roofs(ax, roof, xs, colour: str) -> None:
