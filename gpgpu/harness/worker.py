@@ -14,6 +14,7 @@ from gpgpu import backends, plugins, workloads
 from gpgpu.backends import kernelsrc
 from gpgpu.harness import telemetry
 from gpgpu.harness.measure import MeasureConfig, measure
+from gpgpu.harness.shared_references import SharedReferences
 from gpgpu.workloads.spec import Cell
 
 
@@ -60,7 +61,7 @@ def worker_main(slug: str, options: dict[str, Any], conn) -> None:
     device.info.features["telemetry"] = "nvml" if sampler is not None else why_not
     conn.send(("ready", device.info.as_dict()))
     measure = options.get("measure", {})
-    cache = InputCache(options["seed"])
+    cache = InputCache(options["seed"], SharedReferences(options.get("references")))
     last_workload = None
     while True:
         message = conn.recv()
@@ -97,10 +98,11 @@ class InputCache:
     """Inputs depend only on the input axes, and their float64 reference on the reference axes
     (the input axes and any the reference reads besides, e.g. cloth's substeps), so consecutive
     cells of one device (other variants, launch shapes) reuse them. Seeded per input state, so
-    every backend's worker draws the same inputs."""
+    every backend's worker draws the same inputs, and their references can be shared (`shared`)."""
 
-    def __init__(self, seed: int):
+    def __init__(self, seed: int, shared: SharedReferences | None = None):
         self.seed = seed
+        self.shared = shared or SharedReferences(None)
         self._key: tuple | None = None
         self._inputs: tuple | None = None  # (inputs, seed)
         self._reference_key: tuple | None = None
@@ -117,6 +119,6 @@ class InputCache:
         reference_key = (workload.name, tuple((k, cell.p[k]) for k in workload.reference_axes))
         if reference_key != self._reference_key:
             self._reference_key, self._reference = None, None
-            self._reference = workload.reference(cell.p, inputs)
+            self._reference = self.shared.get(seed, reference_key, lambda: workload.reference(cell.p, inputs))
             self._reference_key = reference_key
         return inputs, self._reference, seed

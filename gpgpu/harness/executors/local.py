@@ -6,6 +6,8 @@ calling thread, which alone writes the database (sink.py)."""
 from __future__ import annotations
 
 import queue
+import shutil
+import tempfile
 import threading
 from typing import Any
 
@@ -27,6 +29,7 @@ class LocalExecutor:
         self._stop = threading.Event()
         self._workers: dict[str, runner.DeviceWorker] = {}  # device -> its worker, while measuring
         self._board = BusyBoard()
+        self._references: str | None = None  # the folder of shared references, while measuring
 
     def discover(self) -> dict[str, Any]:
         return runner.discover()
@@ -43,6 +46,8 @@ class LocalExecutor:
         note_execution(sink.results, sink.run_id, {"executor": self.name, "parallel": self.parallel,
                                                    "groups": groups, **({"warning": warning} if warning else {})})
         fingerprints = {d["slug"]: d["fingerprint"] for d in infos}
+        # the workers' float64 references, shared for the length of this measure (see shared_references)
+        self._references = tempfile.mkdtemp(prefix="gpgpu-references-")
         events: queue.Queue = queue.Queue()
         threads = [threading.Thread(target=self._run_group, daemon=True, name=f"gpgpu-group-{i}",
                                     args=(group, todo, skips, options, fingerprints, events))
@@ -54,6 +59,8 @@ class LocalExecutor:
         except BaseException:  # Ctrl-C or a failed write: stop measuring, keep what was stored
             self._abandon(threads)
             raise
+        finally:
+            shutil.rmtree(self._references, ignore_errors=True)
         return True
 
     def _store_until_done(self, events: queue.Queue, running: int, sink: CellSink) -> None:
@@ -92,7 +99,8 @@ class LocalExecutor:
 
     def _run_device(self, slug: str, cells: list[Cell], skips, options, fingerprint, emit) -> None:
         """One device's cells in plan order (ceilings first), as the serial runner measured them."""
-        worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir}
+        worker_options = {"seed": options.seed, "measure": options.measure, "kernel_dir": options.kernel_dir,
+                          "references": self._references}
         cached = {} if options.fresh_ceilings else runner._cached_ceilings(fingerprint, cells)
         measured_ceilings: dict[str, dict] = {}
         worker = self._workers[slug] = runner.DeviceWorker(slug, worker_options)
