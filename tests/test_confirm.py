@@ -235,6 +235,15 @@ def planted_runs(tmp: Path, backend: str, kernel: str, anchor: str, planted_text
     return db
 
 
+def planted_and_untouched(result) -> tuple[list[dict], list[dict]]:
+    """compare --json's cells of the planted kernel (vec4) and of the untouched one (coarsened)."""
+    cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
+    vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
+    others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
+    assert vec4 and others
+    return vec4, others
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     return planted_runs(tmp_path_factory.mktemp("confirm"), "opencl", "reduce/reduce.cl", VEC4_LOOP_END, PLANTED,
@@ -252,10 +261,7 @@ def test_a_planted_slowdown_is_confirmed(runs):
     # the planted chain makes vec4 2.3-2.8x slower; on two shared cores an untouched kernel once
     # read 12 % slower through all three rounds, so the bar here is 30 %, not CI's usual 10 %
     result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:30%", "--confirm", "3", "--json")
-    cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
-    vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
-    others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
-    assert vec4 and others
+    vec4, others = planted_and_untouched(result)
     assert any(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
         [(c["verdict"], c["reason"]) for c in vec4]
     assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]
@@ -310,10 +316,7 @@ def test_paired_rounds_catch_a_planted_slowdown_at_10_percent(glsl_runs):
     (the OpenCL case above) need about 2.5 x on this VM."""
     result = gpgpu("compare", f"{glsl_runs}#1", f"{glsl_runs}#3", "--fail-on", "slower:10%", "--confirm", "5",
                    "--json")
-    cells = {c["label"]: c for c in json.loads(result.stdout)["cells"]}
-    vec4 = [c for label, c in cells.items() if label.startswith("reduce/vec4")]
-    others = [c for label, c in cells.items() if label.startswith("reduce/coarsened")]
-    assert vec4 and others
+    vec4, others = planted_and_untouched(result)
     assert all(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
         [(c["verdict"], c["reason"]) for c in vec4]
     assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]

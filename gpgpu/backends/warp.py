@@ -120,7 +120,7 @@ class WarpDevice(Device):
         self.wp = _wp()
         self.dev = dev
         self.is_cuda = bool(dev.is_cuda)
-        self._host_views: dict[int, tuple] = {}  # download's target wrapped as a CPU wp.array
+        self._host_view: tuple | None = None  # (download's target, it wrapped as a CPU wp.array)
         self._events: tuple[Any, Any] | None = None
         self._loaded: set[tuple[str, int]] = set()
         self.info = self._describe()
@@ -292,7 +292,7 @@ class WarpDevice(Device):
         allocates a host array every call (~1 ms a frame for 4 MB on an H100, measured
         2026-12-25, against 0.35 ms for the benchmark's copy into a standing array)."""
         wp = self.wp
-        cached = self._host_views.get(id(out))
+        cached = self._host_view
         if cached is None or cached[0] is not out or cached[1].dtype != array.dtype:
             width = getattr(array.dtype, "_length_", 1)
             if (array.ndim != 1 or not out.flags.c_contiguous or out.dtype != np.float32
@@ -300,8 +300,7 @@ class WarpDevice(Device):
                 return False
             host = wp.array(out.reshape((array.size, width)) if width > 1 else out.reshape(-1),
                             dtype=array.dtype, device="cpu", copy=False)
-            self._host_views = {id(out): (out, host)}  # the latest only: one cell's frame buffer
-            cached = (out, host)
+            cached = self._host_view = (out, host)  # the latest only: one cell's frame buffer
         wp.copy(cached[1], array)
         self.synchronize()
         return True

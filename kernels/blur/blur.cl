@@ -326,15 +326,13 @@ void blur_fused_local(const __global stored_t* src, __global stored_t* dst, WEIG
 // columns at the image's edges.
 inline lanes_t row_blur(const __global stored_t* src, int yy, int x0, int width, WEIGHTS_PARAM) {
     const __global stored_t* row = src + (size_t)yy * width * CHANNELS;
-#if ROW_PER_TAP
     if (row_interior(x0, width)) {
+#if ROW_PER_TAP
         lanes_t total = (lanes_t)(0.0f);
         #pragma unroll
         for (int i = 0; i < TAPS; ++i) total += WEIGHT(i) * VLOAD_STORED(row + (x0 + i - RADIUS) * CHANNELS);
         return total;
-    }
 #else
-    if (row_interior(x0, width)) {
         // each output sums its TAPS in separable-global's order, so the results are the same bits
         pixel_t window[TAPS + ITEMS - 1];
         #pragma unroll
@@ -348,8 +346,8 @@ inline lanes_t row_blur(const __global stored_t* src, int yy, int x0, int width,
             MID_STORE(shared_pixels, o, sum);
         }
         return VLOAD_PRIVATE(shared_pixels);
-    }
 #endif
+    }
     float pixels[LANES];
     for (int o = 0; o < ITEMS; ++o) {
         pixel_t sum = (pixel_t)(0.0f);
