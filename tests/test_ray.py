@@ -155,7 +155,7 @@ def test_a_killed_nodes_cells_are_measured_again_elsewhere_and_land_once(cluster
         deadline = time.time() + 120
         while time.time() < deadline:
             time.sleep(0.05)
-            if db.exists() and _rows(db, landed)[0][0] >= 1:
+            if db.exists() and _count(db, landed) >= 1:
                 time.sleep(0.3)  # its next cell has been handed out and started by now
                 kill_node(cluster, doomed)
                 killed_at.append(time.time())
