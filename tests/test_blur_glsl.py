@@ -156,6 +156,26 @@ def test_sliding_private_equals_separable_global(data, pixel, items, strip, row_
     assert shape["group_pixels"] == [8 * items, 8 * strip]
 
 
+# The phased ring (constant slot indices, the path NVIDIA's compiler gets) forced on this device:
+# strips shorter than one pass of 17 rows (1, 7), 20 (a whole pass and a partial one) and 128 (past
+# the image's 100 rows). r32f only: Mesa takes minutes to compile a phased vec4 ring.
+@pytest.mark.parametrize("strip", [1, 7, 20, 128])
+@pytest.mark.parametrize("items", [1, 3])
+def test_phased_ring_equals_separable_global(monkeypatch, items, strip):
+    device = glsl_device()
+    monkeypatch.setattr(blur_glsl, "phased_ring", lambda info: True)
+    rng = np.random.default_rng(5)
+    cell = make_cell(device, "sliding-private", size=100, radius=8, data="normal", pixel="r32f",
+                     items_per_thread=items, strip_rows=strip)
+    inputs = BLUR.make_inputs(cell.p, rng)
+    got, _, launch = blur(device, cell, inputs["image"], inputs["weights64"])
+    assert launch.launch_shape["ring"] == "phased"
+    base = make_cell(device, "separable-global", size=100, radius=8, data="normal", pixel="r32f",
+                     items_per_thread=items)
+    want, _, _ = blur(device, base, inputs["image"], inputs["weights64"])
+    np.testing.assert_array_equal(got, want)
+
+
 def test_sliding_private_dispatch_divides_rows_by_strip():
     device = glsl_device()
     cell = make_cell(device, "sliding-private", size=1024, group="16x1", items_per_thread=4, strip_rows=64)

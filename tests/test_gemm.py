@@ -288,7 +288,7 @@ def test_valid_combinations_pass_and_device_limits_skip():
 
 def test_a_tile_api_block_is_its_thread_count_not_the_tiles_outputs():
     """The H100 skipped every tile-api cell: the check took a 64x64 tile's 4096 outputs for its
-    block. A tile-api block is TILE_BLOCK_DIM threads; the A and B tiles must fit shared memory."""
+    block. A tile-api block is tile_threads threads; the A and B tiles must fit shared memory."""
     import types
 
     from gpgpu.workloads.gemm import warp as gemm_warp
@@ -296,10 +296,10 @@ def test_a_tile_api_block_is_its_thread_count_not_the_tiles_outputs():
     h100 = types.SimpleNamespace(max_work_group_size=1024, local_mem_bytes=48 * 1024)
     for tile in ("64x64x16", "128x128x16"):
         pl = geometry.plan(cell("warp:cuda:0", "tile-api", m=4096, n=4096, depth=4096, tile=tile, block="1x1"))
-        gemm_warp.check_tile_launch(pl, gemm_warp.TILE_BLOCK_DIM, h100)  # no Skip
+        gemm_warp.check_tile_launch(pl, GEMM.axes["tile_threads"].default[0], h100)  # no Skip
     huge = geometry.plan(cell("warp:cuda:0", "tile-api", m=4096, n=4096, depth=4096, tile="128x128x64", block="1x1"))
     with pytest.raises(Skip, match="shared memory"):
-        gemm_warp.check_tile_launch(huge, gemm_warp.TILE_BLOCK_DIM, h100)
+        gemm_warp.check_tile_launch(huge, 256, h100)
     with pytest.raises(Skip, match="block limit"):
         gemm_warp.check_tile_launch(huge, 2048, types.SimpleNamespace(max_work_group_size=1024, local_mem_bytes=0))
 

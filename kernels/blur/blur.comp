@@ -245,7 +245,8 @@ void main() {
 // the TAPS rows it holds from the oldest to the newest (KERNEL_COLUMNS's order), so the result
 // matches separable-global's. A ring rather than shifting every row down: llvmpipe returned
 // wrong sums from the shifting version for windows of 41 rows and more (r >= 20).
-PIXEL window[TAPS][ITEMS];  // window[(head + j) % TAPS][k]: row blur of input row y - RADIUS + j
+// window[(r + 1 + j) % TAPS][k] at strip row r: the row blur of input row y - RADIUS + j
+PIXEL window[TAPS][ITEMS];
 
 // Row blur of input row yy at x0..x0+ITEMS-1 into window[slot]: unclamped loads in the
 // interior, clamped columns at the left and right edges (KERNEL_ROWS). The ITEMS outputs share
@@ -271,27 +272,49 @@ void blur_row_into(int slot, int x0, int yy) {
 #endif
 }
 
+// The ring's slot indices. PHASED_RING 0: a running head, so every slot index is a runtime
+// value. PHASED_RING 1 (the host's choice for NVIDIA's compiler): the strip goes TAPS rows a
+// pass, strip row r writing slot r % TAPS = phase, and the phase loop has a constant bound, so
+// once the loops unroll every index is a constant and the ring can stay in registers. The pragma
+// tells NVIDIA's compiler to unroll every constant-bound loop (GLSL ignores unknown pragmas).
+// Mesa unrolls the phases too and then spends minutes compiling vec4 rings, hence the choice.
+#if PHASED_RING
+#pragma optionNV(unroll all)
+#endif
 void main() {
     const int x0 = first_x(), y0 = row_y() * STRIP_ROWS;
     if (x0 >= width || y0 >= height) return;
-    // rows y0 - RADIUS .. y0 + RADIUS - 1 into ring slots 1..TAPS-1; the loop's first step makes
-    // slot 1 the oldest
-    int head = 0;
+    // rows y0 - RADIUS .. y0 + RADIUS - 1 into ring slots 1..TAPS-1; strip row 0 makes slot 1
+    // the oldest
     for (int j = 1; j < TAPS; ++j) blur_row_into(j, x0, clamp_index(y0 - RADIUS + j - 1, height));
     const int y_end = min(y0 + STRIP_ROWS, height);
+#if PHASED_RING
+    for (int y_pass = y0; y_pass < y_end; y_pass += TAPS) {
+        for (int phase = 0; phase < TAPS; ++phase) {
+            const int y = y_pass + phase;
+            if (y >= y_end) break;
+            const int newest = phase, oldest = (phase + 1) % TAPS;
+#else
+    int head = 0;
     for (int y = y0; y < y_end; ++y) {
-        const int newest = head;  // the oldest row leaves; the new input row takes its slot
-        head = head + 1 == TAPS ? 0 : head + 1;
-        blur_row_into(newest, x0, clamp_index(y + RADIUS, height));
-        for (int k = 0; k < ITEMS; ++k) {
-            if (x0 + k >= width) break;
-            PIXEL total = PIXEL(0.0);
-            int slot = head;
-            for (int j = 0; j < TAPS; ++j) {
-                total += WEIGHT(j) * window[slot][k];
-                slot = slot + 1 == TAPS ? 0 : slot + 1;
+        {
+            const int newest = head;
+            head = head + 1 == TAPS ? 0 : head + 1;
+            const int oldest = head;
+#endif
+            // the oldest row leaves; input row y + RADIUS takes its slot, and the sum runs from
+            // the then oldest round to the newest
+            blur_row_into(newest, x0, clamp_index(y + RADIUS, height));
+            for (int k = 0; k < ITEMS; ++k) {
+                if (x0 + k >= width) break;
+                PIXEL total = PIXEL(0.0);
+                int slot = oldest;
+                for (int j = 0; j < TAPS; ++j) {
+                    total += WEIGHT(j) * window[slot][k];
+                    slot = slot + 1 == TAPS ? 0 : slot + 1;
+                }
+                STORE(x0 + k, y, total);
             }
-            STORE(x0 + k, y, total);
         }
     }
 }

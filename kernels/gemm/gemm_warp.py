@@ -14,6 +14,9 @@ sums in float32); the sizes are arguments.
   wp.tile_matmul accumulates X_slab @ W_slab^T into a TM x TN tile (cuBLASDx on CUDA, a scalar GEMM
   on the CPU), then the bias tile is broadcast over the rows, the activation applied by tile_map,
   and wp.tile_store writes what lies inside out.
+- tile-prefetch: tile-api with the next slabs loaded into register tiles while the current pair
+  multiplies (the register preload of Warp's benchmark_tile_matmul_pipelined), so the global loads
+  of slab s + 1 overlap slab s's tile_matmul: the tile API's double buffering.
 - epilogue: the separate pass, one output per thread.
 """
 
@@ -100,9 +103,12 @@ def blocked_kernel(activation: str, fused: bool, rows: int, cols: int, storage: 
 
 
 @functools.cache
-def tile_kernel(activation: str, fused: bool, tm: int, tn: int, tk: int, storage: str = "fp32"):
+def tile_kernel(activation: str, fused: bool, tm: int, tn: int, tk: int, storage: str = "fp32",
+                prefetch: bool = False):
     """launch_tiled over (ceil(M / TM), ceil(N / TN)) blocks; `slabs` = ceil(K / TK). Half storage:
-    the slabs are loaded as float16 tiles and converted (tile_astype) before the float32 matmul."""
+    the slabs are loaded as float16 tiles and converted (tile_astype) before the float32 matmul.
+    prefetch (tile-prefetch): slab s + 1 is loaded into register tiles before slab s is multiplied;
+    the loop's reassignment moves them into the shared tiles tile_matmul reads."""
     act, elem, half = ACTIVATIONS[activation], STORAGE[storage], storage == "fp16"
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -110,14 +116,35 @@ def tile_kernel(activation: str, fused: bool, tm: int, tn: int, tk: int, storage
                   slabs: int):
         i, j = wp.tid()
         acc = wp.tile_zeros(shape=(tm, tn), dtype=float)
-        for s in range(slabs):
-            if wp.static(half):
-                xs = wp.tile_astype(wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk)), float)
-                ws = wp.tile_astype(wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk)), float)
-            else:
-                xs = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk), storage="shared")
-                ws = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk), storage="shared")
+        if wp.static(prefetch and half):
+            xs = wp.tile_astype(wp.tile_load(X, shape=(tm, tk), offset=(i * tm, 0)), float)
+            ws = wp.tile_astype(wp.tile_load(W, shape=(tn, tk), offset=(j * tn, 0)), float)
+            for s in range(1, slabs):
+                x_next = wp.tile_astype(wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk)), float)
+                w_next = wp.tile_astype(wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk)), float)
+                wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
+                xs = x_next
+                ws = w_next
             wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
+        elif wp.static(prefetch):
+            xs = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, 0), storage="register")
+            ws = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, 0), storage="register")
+            for s in range(1, slabs):
+                x_next = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk), storage="register")
+                w_next = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk), storage="register")
+                wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
+                xs = x_next
+                ws = w_next
+            wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
+        else:
+            for s in range(slabs):
+                if wp.static(half):
+                    xs = wp.tile_astype(wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk)), float)
+                    ws = wp.tile_astype(wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk)), float)
+                else:
+                    xs = wp.tile_load(X, shape=(tm, tk), offset=(i * tm, s * tk), storage="shared")
+                    ws = wp.tile_load(W, shape=(tn, tk), offset=(j * tn, s * tk), storage="shared")
+                wp.tile_matmul(xs, wp.tile_transpose(ws), acc)
         if wp.static(fused):
             # wp.static: a function passed to tile_map as a plain closure is left out of the module's
             # hash, so every activation would share the first one's compiled module

@@ -60,6 +60,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     if cell.variant == "sliding-private":
         base["STRIP_ROWS"] = strip
         base["ROW_PER_TAP"] = int(cell.p["row_loads"] == "per-tap")
+        base["PHASED_RING"] = int(phased_ring(info))
         device.require_loop(sliding_loop_iterations(cell.p["radius"], items, strip), "sliding-private's strip")
     programs = [device.build(KERNEL_FILE, {**base, **formats, entry: 1}, shared)
                 for entry, formats in zip(PASSES[cell.variant], _pass_formats(cell.variant, pixel))]
@@ -91,9 +92,18 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         launch_shape={"global_size": [bx * gx, by * gy], "local_size": [gx, gy],
                       "dispatch": [bx, by], "items_per_thread": items,
                       "group_pixels": [gx * items, gy * strip],
-                      **({"strip_rows": strip} if cell.variant == "sliding-private" else {}),
+                      **({"strip_rows": strip, "ring": "phased" if base["PHASED_RING"] else "running"}
+                         if cell.variant == "sliding-private" else {}),
                       },
     )
+
+
+def phased_ring(info) -> bool:
+    """sliding-private's ring of row blurs with constant slot indices (blur.comp's PHASED_RING):
+    for NVIDIA's compiler, which keeps a ring indexed by a running head in local memory (that
+    version ran 3x slower than blur.cl's registers on an H100). Not for Mesa: it unrolls the
+    phases too and then takes minutes over a vec4 ring (139 s for rgba32f, 3 items, r = 8)."""
+    return "NVIDIA" in info.vendor.upper()
 
 
 def sliding_loop_iterations(radius: int, items: int, strip_rows: int) -> int:

@@ -111,7 +111,8 @@ ACTIVATIONS = ("none", "relu", "gelu")
 # Work-group output tiles: TM rows of X x TN rows of W, TK columns of k staged per barrier.
 TILES = ("8x8x8", "16x16x8", "16x16x16", "32x32x8", "32x32x16", "32x32x32", "64x64x8", "64x64x16",
          "64x64x32", "64x32x16", "32x64x16", "128x64x16", "64x128x16", "128x128x8", "128x128x16",
-         "16x64x16", "16x128x16", "32x128x16", "16x256x16", "32x256x16", "8x128x32", "16x128x32")
+         "16x64x16", "16x128x16", "32x128x16", "16x256x16", "32x256x16", "8x128x32", "16x128x32",
+         "64x64x64", "128x64x32", "128x128x32")
 # Outputs per work-item for 2-D register blocking: R rows (m) x C columns (n).
 BLOCKS = ("1x1", "1x4", "4x1", "2x2", "2x4", "4x2", "4x4", "4x8", "8x4", "8x8", "2x8", "8x2", "1x8", "1x16",
          "2x16", "4x16", "8x16", "16x4", "16x8")
@@ -138,6 +139,9 @@ AXES = [
          help="blocked-1d: outputs per work-item along m (a divisor of TM)"),
     Axis("block", "str", ("4x4",), choices=BLOCKS, role="launch",
          help="RxC: outputs per work-item, R rows (a divisor of TM) x C columns (a divisor of TN)"),
+    Axis("tile_threads", "int", (128,), minimum=32, maximum=1024, role="launch",
+         help="tile-api, tile-prefetch: threads of a Warp tile block sharing its tiles on CUDA (Warp runs a CPU "
+              "block on one thread)"),
     Axis("vector", "int", (4,), minimum=4, maximum=16, role="launch",
          help="vec4: lanes of the vector type holding the block's C columns (4: float4; 8, 16: OpenCL's wider types)"),
 ]
@@ -168,7 +172,10 @@ VARIANTS = [
             traits=frozenset({"blocked"})),
     Variant("tile-api", "Warp's tile API: wp.tile_load slabs of X and W, wp.tile_matmul into a TMxTN "
             "accumulator tile (cuBLASDx on CUDA), bias and activation by tile_map, wp.tile_store",
-            ("epilogue", "tile"), traits=frozenset({"tile-api"})),
+            ("epilogue", "tile", "tile_threads"), traits=frozenset({"tile-api"})),
+    Variant("tile-prefetch", "tile-api with the next slabs of X and W loaded into register tiles while the "
+            "current pair multiplies (double buffering through the tile API)",
+            ("epilogue", "tile", "tile_threads"), traits=frozenset({"tile-api", "double-buffer"})),
     Variant("library", "float32 GEMM of the library (NumPy: BLAS sgemm; jax.jit of jnp.dot at precision "
             "HIGHEST; CuPy: cuBLAS with TF32 off; math=tf32: TF32 allowed, as its own cells), then bias and "
             "activation as the library fuses them", ("math",), baseline=True),

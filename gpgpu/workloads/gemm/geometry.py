@@ -83,7 +83,7 @@ def plan(cell: Cell) -> Plan:
         r, c = parse_work(p["block"])
         return Plan(**common, tm=r, tn=c, tk=0, r=r, c=c)
     tm, tn, tk = parse_tile(p["tile"])
-    if variant in ("tiled-local", "tile-api"):
+    if variant in ("tiled-local", "tile-api", "tile-prefetch"):
         r, c = 1, 1
     elif variant == "blocked-1d":
         r, c = p["items"], 1

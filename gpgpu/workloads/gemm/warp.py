@@ -1,8 +1,9 @@
 """gemm in NVIDIA Warp (kernels/gemm/gemm_warp.py), on the launch geometry every language shares.
 
 simt-naive and simt-tiled are SIMT kernels (wp.launch over outputs or register blocks); tile-api
-uses Warp's tile API (wp.launch_tiled). Warp runs a CPU kernel on one thread (effective block_dim
-1): there a tile-api block is one thread running the tile operations alone."""
+and tile-prefetch use Warp's tile API (wp.launch_tiled), blocks of tile_threads threads. Warp runs
+a CPU kernel on one thread (effective block_dim 1): there a tile block is one thread running the
+tile operations alone."""
 
 from __future__ import annotations
 
@@ -17,11 +18,11 @@ from gpgpu.workloads.gemm.geometry import own_traffic, plan
 from gpgpu.workloads.spec import Cell, Launch
 
 KERNELS = "gemm/gemm_warp.py"
-TILE_BLOCK_DIM = 128  # threads of a tile-api block on CUDA (Warp's GEMM benchmarks use 64 to 256)
+TILE_VARIANTS = ("tile-api", "tile-prefetch")
 
 
 def check_tile_launch(pl, block_dim: int, info) -> None:
-    """A tile-api block is TILE_BLOCK_DIM threads sharing the tiles, whatever the tile's size (the
+    """A tile-api block is tile_threads threads sharing the tiles, whatever the tile's size (the
     plan's work-group, tile / block outputs, is the SIMT ladder's shape, not this one's): the block
     must fit the CUDA limit and one A and one B tile the shared memory."""
     require_local_size(block_dim, info.max_work_group_size, "Warp's CUDA block limit")
@@ -35,6 +36,7 @@ def check_tile_launch(pl, block_dim: int, info) -> None:
 class Layer:
     def __init__(self, cell: Cell, device, inputs: dict):
         self.device, self.pl = device, plan(cell)
+        self.tile_threads = cell.p.get("tile_threads", 0)  # tile variants only
         pl, kernels = self.pl, kernelsrc.warp_module(KERNELS)
         self.x, self.w = (self.upload(inputs[name]) for name in ("x", "w"))
         self.b = self.upload(inputs["b"].reshape(1, -1))
@@ -56,11 +58,12 @@ class Layer:
     def gemm_command(self, variant: str, kernels):
         pl, device = self.pl, self.device
         args = [self.x, self.w, self.b, self.out]
-        if variant == "tile-api":
-            self.block_dim = device.effective_block_dim(TILE_BLOCK_DIM)
+        if variant in TILE_VARIANTS:
+            self.block_dim = device.effective_block_dim(self.tile_threads)
             if device.info.kind != "cpu":
                 check_tile_launch(pl, self.block_dim, device.info)
-            kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk, pl.storage)
+            kernel = kernels.tile_kernel(pl.activation, pl.fused, pl.tm, pl.tn, pl.tk, pl.storage,
+                                         prefetch=variant == "tile-prefetch")
             self.dim, self.api = [*reversed(pl.groups)], "wp.launch_tiled + tile_load / tile_matmul / tile_store"
             return device.launch(kernel, self.dim, [*args, math.ceil(pl.k / pl.tk)], block_dim=self.block_dim,
                                  tiled=True)
@@ -93,8 +96,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         layer.run()
         layer.read()
 
-    shared = pl.local_bytes if cell.variant == "tile-api" else 0
-    shape = pl.launch_shape() if cell.variant == "tile-api" else {"block": f"{pl.r}x{pl.c}"}
+    tiled = cell.variant in TILE_VARIANTS
+    shared = pl.local_bytes if tiled else 0
+    shape = pl.launch_shape() if tiled else {"block": f"{pl.r}x{pl.c}"}
     return Launch(
         run=layer.run,
         outputs=lambda: {"out": layer.read()},
@@ -107,7 +111,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     )
 
 
-IMPLEMENTATIONS = {"simt-naive": setup, "simt-tiled": setup, "tile-api": setup}
+IMPLEMENTATIONS = {"simt-naive": setup, "simt-tiled": setup, "tile-api": setup, "tile-prefetch": setup}
 _LOCAL = "Warp's SIMT code has no addressable shared memory (a block shares loads only through the tile API: tile-api)"
 UNSUPPORTED = {
     "tiled-local": _LOCAL,
@@ -116,5 +120,5 @@ UNSUPPORTED = {
     "vec4": "Warp's arrays are read element by element (wp.vec4 loads need a vec4 array of k / 4 entries); "
             "tile_load vectorises its own loads (tile-api)",
     "prefetch": "Warp exposes no asynchronous copies or double-buffered shared tiles to SIMT code; "
-                "tile-api leaves the pipelining to tile_matmul",
+                "tile-prefetch double-buffers through the tile API",
 }
