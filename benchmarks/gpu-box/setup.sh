@@ -24,19 +24,20 @@ if ls .device/whl/*.whl >/dev/null 2>&1 && [ ! -f /tmp/site/.small-wheels ]; the
     .device/whl/*.whl && touch /tmp/site/.small-wheels
 fi
 mkdir -p /tmp/warp-parts
-for part in .device/warp1 .device/warp2 .device/warp3; do
-  cp -n "$part"/warp.part.* "$part"/SHA256 /tmp/warp-parts/ 2>/dev/null
+for part in .device/warp[0-9]*; do
+  [ -d "$part" ] && cp -n "$part"/warp.part.* "$part"/SHA256 "$part"/PARTS /tmp/warp-parts/ 2>/dev/null
 done
 if [ ! -d /tmp/site/warp ]; then
   have=$(ls /tmp/warp-parts/warp.part.* 2>/dev/null | wc -l)
-  if [ "$have" -ge 3 ] && [ -f /tmp/warp-parts/SHA256 ]; then
+  need=$(cat /tmp/warp-parts/PARTS 2>/dev/null || echo "?")
+  if [ "$have" = "$need" ] && [ -f /tmp/warp-parts/SHA256 ]; then
     cat /tmp/warp-parts/warp.part.* > /tmp/warp-parts/warp.tar.xz
     if (cd /tmp/warp-parts && sha256sum -c --quiet SHA256); then
       mkdir -p /tmp/site && python3 -c 'import sys, tarfile; tarfile.open(sys.argv[1]).extractall(sys.argv[2])' \
         /tmp/warp-parts/warp.tar.xz /tmp/site && echo "gpu-box setup: warp installed"
     else echo "gpu-box setup: warp parts do not match their checksum"; fi
   else
-    echo "gpu-box setup: warp not installed yet ($have of 3 parts here); carry .device/warp$((have + 1)) next"
+    echo "gpu-box setup: warp not installed yet ($have of $need parts here); carry .device/warp$((have + 1)) next"
   fi
 fi
 python3 - <<'PY' 2>/dev/null
