@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--timeout", type=float, default=None, help="per-cell timeout in seconds")
     run.add_argument("--budget", type=float, default=None, help="timing budget per cell in seconds")
     run.add_argument("--retry", action="store_true",
-                     help="with --resume: measure again the cells that crashed or timed out")
+                     help="with --resume: measure again the cells that crashed or timed out, and those skipped "
+                          "for a package that was not installed")
     run.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
                      help="continue an interrupted run, skipping the cells it already holds")
     run.add_argument("--no-ceilings", action="store_true", help="skip the per-device ceilings")
@@ -269,6 +270,7 @@ def cmd_run(args, argv) -> int:
         again = results.Results(db)
         try:
             print(f"gpgpu: measuring {again.forget_cells(resume, ('crashed', 'timeout'))} crashed or timed-out cells "
+                  f"and {again.forget_missing_package_skips(resume)} skipped for a missing package "
                   f"of run {resume} again", file=sys.stderr)
         finally:
             again.close()

@@ -23,6 +23,17 @@ class Skip(Exception):
         self.reason = reason
 
 
+# The words of a skip for a package this machine lacks: installing it lifts the skip, so a resumed
+# run with --retry measures such cells again (the GPU box installs warp on a later call than the
+# CuPy cells that run warp's scripts).
+NOT_INSTALLED = " is not installed"
+
+
+def missing_package(package: str, hint: str) -> str:
+    """A skip reason for a package that is not installed, with how to install it."""
+    return f"{package}{NOT_INSTALLED}{hint}"
+
+
 class KernelBuildError(GpgpuError):
     """A kernel failed to compile. Keeps the compiler log, the options and the source path."""
 

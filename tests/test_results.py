@@ -77,3 +77,18 @@ def test_a_workload_unit_of_work_is_stored_and_printed_per_second():
     assert work_rate(stored) == " (3.54 G interactions/s)"
     assert work_rate({"median_s": 1e-3, "detail": {}}) == ""
     assert get("reduce").work(Cell("reduce", "coarsened", "opencl:x:cpu", (("n", 8),))) is None
+
+
+def test_retry_forgets_only_the_skips_for_a_missing_package(tmp_path):
+    """A cell skipped because a package was missing is measured again by --resume --retry (the box
+    installs warp after the CuPy cells that run its scripts); a skip the variant itself causes stays."""
+    from gpgpu.errors import missing_package
+
+    results = Results(tmp_path / "r.sqlite")
+    run = results.start_run("c", 1, {}, {})
+    other = Cell("reduce", "tree-local", "opencl:x:y", (("n", 2048), ("op", "sum")))
+    results.add_cell(run, CELL, {"status": "skipped", "reason": missing_package("warp-lang", ": a script")}, None)
+    results.add_cell(run, other, {"status": "skipped", "reason": "local_size=2048 exceeds the limit"}, None)
+    assert results.forget_missing_package_skips(run) == 1
+    rows = sqlite3.connect(tmp_path / "r.sqlite").execute("SELECT key, reason FROM cells").fetchall()
+    assert rows == [(other.key(), "local_size=2048 exceeds the limit")]

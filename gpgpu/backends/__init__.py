@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from gpgpu.errors import BadInput
+from gpgpu.errors import BadInput, missing_package
 
 # Kernel languages first, then the baselines they are compared with. Lists: register() adds.
 BACKENDS = ["opencl", "glsl", "warp", "jax", "numpy", "cupy", "opencv", "scipy"]
@@ -46,4 +46,4 @@ def availability(name: str) -> str | None:
 def missing_extra(name: str, package: str) -> str:
     extra = EXTRA_FOR.get(name)
     hint = f"pip install 'gpgpu-bench[{extra}]'" if extra else f"pip install {package}"
-    return f"{package} is not installed ({hint})"
+    return missing_package(package, f" ({hint})")

@@ -10,7 +10,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from gpgpu.errors import GpgpuError
+from gpgpu.errors import NOT_INSTALLED, GpgpuError
 from gpgpu.workloads.spec import Cell, Traffic
 
 SCHEMA_VERSION = 1
@@ -131,6 +131,12 @@ class Results:
         """Delete a run's cells of these statuses (a resume then measures them again)."""
         marks = ", ".join("?" for _ in statuses)
         return self._write(f"DELETE FROM cells WHERE run_id=? AND status IN ({marks})", (run_id, *statuses)).rowcount
+
+    def forget_missing_package_skips(self, run_id: int) -> int:
+        """Delete a run's cells skipped for a package this machine lacked (errors.missing_package):
+        a resume measures them again, now that the package may be there."""
+        return self._write("DELETE FROM cells WHERE run_id=? AND status='skipped' AND instr(reason, ?) > 0",
+                           (run_id, NOT_INSTALLED)).rowcount
 
     def finish_run(self, run_id: int, status: str) -> None:
         self._write("UPDATE runs SET finished=?, status=? WHERE id=?", (now(), status, run_id))

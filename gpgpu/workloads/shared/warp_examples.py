@@ -12,14 +12,14 @@ import sys
 import types
 from pathlib import Path
 
-from gpgpu.errors import Skip
+from gpgpu.errors import Skip, missing_package
 
 
 def warp_package_dir() -> Path:
     """The installed warp package's folder, found without importing it; Skip where it is missing."""
     spec = importlib.util.find_spec("warp")
     if spec is None or not spec.origin:
-        raise Skip("warp-lang is not installed: this cell runs a script its package ships")
+        raise Skip(missing_package("warp-lang", ": this cell runs a script its package ships"))
     return Path(spec.origin).resolve().parent
 
 
