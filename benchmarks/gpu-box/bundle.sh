@@ -6,8 +6,8 @@
 #   .device/gl/     OpenGL/EGL/OpenCL loader .debs (the box's driver mount has the vendor libraries)
 #   .device/whl/    Python 3.12 wheels the box lacks: pyopencl, moderngl and their needs
 #   .device/warpK/  warp-lang, repacked as an xz tarball (no CPU JIT, no tests) and split into as
-#                   many parts as a call leaves room for beside the tracked tree (~38 MiB in Dec 2026:
-#                   4 parts of ~21 MiB): part 1 travels with gl/ and whl/, part K on call K; warp
+#                   many parts as a call leaves room for beside the tracked tree (~40 MiB in Dec 2026:
+#                   5 parts of 19 MiB): part 1 travels with gl/ and whl/, part K on call K; warp
 #                   installs once all of them are there. Run this again when the tree has grown.
 # Warp's CPU compiler (warp-clang.so, 69 MB) is left out: on the box warp runs on CUDA only, and
 # without it the whole wheel compresses to ~83 MB.
