@@ -8,7 +8,8 @@
 // variants). Uniforms: n (elements, or whole vec4s for KERNEL_VEC4 and KERNEL_PRIVATE, which also
 // take n_total, the element count, for their scalar tail) and group_count (the real number of
 // work-groups: the host folds them into a 2-D dispatch, see flat_group()).
-// Bindings: 0 x (or the partials for KERNEL_PARTIALS), 1 y (dot only), 2 the output.
+// Bindings: 0 x (or the partials for KERNEL_PARTIALS), 1 y (dot only), 2 the output. Uniform
+// partial_offset: the first partial this dispatch writes (0 but for the later chunks of an input).
 // LOCAL_EXTRA_WORDS (KERNEL_TREE only, default 0): floats of shared memory a work-group reserves
 // beyond its scratch, the local_extra axis (a compile-time size: GLSL has no runtime shared sizes).
 
@@ -31,6 +32,9 @@ layout(local_size_x = LOCAL_SIZE) in;
 
 uniform uint n;
 uniform uint group_count;
+// Where this dispatch's partials start: the host holds an input past its chunk size in several
+// buffers, one pass-1 dispatch each (the host's CHUNK_BYTES), all writing one partials array.
+uniform uint partial_offset;
 
 #define INF uintBitsToFloat(0x7F800000u)
 #if OP == 1
@@ -122,7 +126,7 @@ void write_group_result(uint group, float value) {
 #if FINISH_ATOMIC
     if (gl_LocalInvocationID.x == 0u) atomic_combine(value);
 #else
-    if (gl_LocalInvocationID.x == 0u) STORE(group, value);
+    if (gl_LocalInvocationID.x == 0u) STORE(partial_offset + group, value);
 #endif
 }
 #endif
@@ -169,7 +173,7 @@ void main() {
     }
 #endif
     float total = group_reduce(value);
-    if (gl_LocalInvocationID.x == 0u) STORE(group, total);
+    if (gl_LocalInvocationID.x == 0u) STORE(partial_offset + group, total);
 }
 
 #elif defined(KERNEL_COMPENSATED) || defined(KERNEL_COMPENSATED_PAIRS)
@@ -199,7 +203,7 @@ void main() {
             err += t.y;
         }
     }
-    pairs[gid] = vec2(sum, err);
+    pairs[partial_offset + gid] = vec2(sum, err);
 }
 #else
 shared vec2 pair_scratch[LOCAL_SIZE];
@@ -315,7 +319,7 @@ void main() {
     vec4 acc = COMBINE(COMBINE(acc0, acc1), COMBINE(acc2, acc3));
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
     if (gid == 0u) value = scalar_tail(value);
-    STORE(gid, value);
+    STORE(partial_offset + gid, value);
 }
 
 #elif defined(KERNEL_SUBGROUP)

@@ -28,11 +28,15 @@ VEC4_LOADS = ("vec4", "private")  # n arrives as a count of vec4s
 NO_SHARED = ("atomic", "private")
 NATIVE_ADD = "atomicAdd(float) (GL_NV_shader_atomic_float)"
 CAS_LOOP = "atomicCompSwap loop on the float's bits"
+# An input past CHUNK_BYTES is held in buffers of that size, one pass-1 dispatch each, all writing
+# one partials array: NVIDIA's GL read a 1 GiB storage buffer at 2.24 TB/s where the same shader
+# read 512 MiB ones at 2.90 (H100, reports/reference/h100-2026-12-25b, gpu-unmet-4).
+CHUNK_BYTES = 2**29
 
 
 def setup(cell: Cell, device, inputs: dict) -> Launch:
     """Build, allocate, upload and poison; return the launch (nothing here is timed)."""
-    p, info = cell.p, device.info
+    info = device.info
     use_subgroups = cell.variant == "subgroup"
     if use_subgroups and not info.features.get("subgroups"):
         raise Skip(f"{info.name} has no GL_KHR_shader_subgroup arithmetic in compute shaders")
@@ -55,36 +59,87 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     pass2 = "KERNEL_COMPENSATED_PAIRS" if cell.variant == "compensated" else "KERNEL_PARTIALS"
     finish = (device.build(KERNEL_FILE, {**base, pass2: 1, "FLOAT_ATOMIC_ADD": 0},
                            4 * pl.local_size) if pl.partials else None)
-    grid = device.grid(pl.groups)  # a launch the device cannot take is a skip, here
+    spans = chunk_spans(cell.p["n"], CHUNK_BYTES)
+    grid = device.grid(chunk_plan(cell, spans[0][1]).groups)  # a launch the device cannot take: a skip, here
 
-    x = device.input_buffer(inputs["x"], p["host_memory"])
-    y = device.input_buffer(inputs["y"], p["host_memory"]) if "y" in inputs else x
+    chunks = make_chunks(device, cell, inputs, spans)
     out = device.empty(1, np.float32)
     pair_floats = 2 if cell.variant == "compensated" else 1  # (sum, error) pairs
-    partials = device.empty(max(pl.partials, 1) * pair_floats, np.float32)
+    total_partials = sum(c.pl.partials for c in chunks)
+    partials = device.empty(max(total_partials, 1) * pair_floats, np.float32)
     device.fill(out, np.nan, 1)  # poisoned: a kernel that writes nothing fails
-    device.fill(partials, np.nan, max(pl.partials, 1) * pair_floats)
-
-    elements = p["n"] // 4 if cell.variant in VEC4_LOADS else p["n"]
+    device.fill(partials, np.nan, max(total_partials, 1) * pair_floats)
     target = partials if pl.partials else out
 
     def run() -> None:
-        if cell.variant in VEC4_LOADS:  # whole vec4s at 0/1, the same buffers as floats at 3/4 (the tail)
-            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target, 3: x.arg, 4: y.arg}, n=elements,
-                           n_total=p["n"])
-        elif cell.variant == "compensated":
-            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, PAIRS: partials}, n=elements)
-        else:
-            pass1.dispatch(pl.groups, {0: x.arg, 1: y.arg, 2: target}, n=elements)
+        for chunk in chunks:
+            chunk.dispatch(pass1, target, partials)
         if finish is not None:
             device.barrier()  # pass 2 reads what pass 1 wrote
-            finish.dispatch(1, {0: partials, 2: out, PAIRS: partials}, n=pl.partials)
+            finish.dispatch(1, {0: partials, 2: out, PAIRS: partials}, n=total_partials)
 
     report = device.kernel_report(pass1)
-    return kernel_launch(device, cell, pl, x, y, out, run,
+    x, y = Inputs([c.x for c in chunks]), Inputs([c.y for c in chunks])
+    # the chunks' partials fold in the same second pass: each chunk adds at most one level
+    chain = pl.serial_chain + len(chunks) - 1
+    return kernel_launch(device, cell, pl, x, y if "y" in inputs else x, out, run,
                          occupancy.describe(info, pl.local_size, None, shared,
                                             **{k: v for k, v in report.items() if k != "shared_bytes"}),
-                         dispatch=list(grid), atomic=atomic)
+                         serial_chain=chain, dispatch=list(grid), atomic=atomic, chunks=len(chunks))
+
+
+def chunk_spans(n: int, chunk_bytes: int) -> list[tuple[int, int]]:
+    """(first element, count) of each chunk of an n-float input: whole chunks of chunk_bytes (a
+    multiple of 4 floats, so only the last chunk has a tail past its whole vec4s), then the rest."""
+    per = max(4, chunk_bytes // 4 // 4 * 4)
+    return [(start, min(per, n - start)) for start in range(0, n, per)]
+
+
+def chunk_plan(cell: Cell, count: int) -> Plan:
+    """Pass 1's plan over one chunk of `count` elements."""
+    params = tuple((k, count if k == "n" else v) for k, v in cell.params)
+    return plan(Cell(cell.workload, cell.variant, cell.device, params))
+
+
+def make_chunks(device, cell: Cell, inputs: dict, spans: list[tuple[int, int]]) -> list["_Chunk"]:
+    """The input's chunks in order, each writing its partials after the ones before it."""
+    chunks, offset = [], 0
+    for start, count in spans:
+        chunks.append(_Chunk(device, cell, inputs, start, count, offset))
+        offset += chunks[-1].pl.partials
+    return chunks
+
+
+class _Chunk:
+    """One buffer of the input (and of y, for dot), its own pass-1 plan, and where its partials go."""
+
+    def __init__(self, device, cell: Cell, inputs: dict, start: int, count: int, offset: int):
+        self.pl = chunk_plan(cell, count)
+        self.variant, self.count, self.offset = cell.variant, count, offset
+        strategy = cell.p["host_memory"]
+        self.x = device.input_buffer(inputs["x"][start:start + count], strategy)
+        self.y = device.input_buffer(inputs["y"][start:start + count], strategy) if "y" in inputs else self.x
+
+    def dispatch(self, pass1, target, partials) -> None:
+        x, y, groups = self.x.arg, self.y.arg, self.pl.groups
+        if self.variant in VEC4_LOADS:  # whole vec4s at 0/1, the same buffers as floats at 3/4 (the tail)
+            pass1.dispatch(groups, {0: x, 1: y, 2: target, 3: x, 4: y}, n=self.count // 4,
+                           n_total=self.count, partial_offset=self.offset)
+        elif self.variant == "compensated":
+            pass1.dispatch(groups, {0: x, 1: y, PAIRS: partials}, n=self.count, partial_offset=self.offset)
+        else:
+            pass1.dispatch(groups, {0: x, 1: y, 2: target}, n=self.count, partial_offset=self.offset)
+
+
+class Inputs:
+    """The chunks' buffers of one input as one: upload() places all of them (the end-to-end step)."""
+
+    def __init__(self, parts: list):
+        self.parts = parts
+
+    def upload(self) -> None:
+        for part in self.parts:
+            part.upload()
 
 
 def _atomic_kind(cell: Cell, pl: Plan, info) -> str | None:
