@@ -101,8 +101,9 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
 def phased_ring(info) -> bool:
     """sliding-private's ring of row blurs with constant slot indices (blur.comp's PHASED_RING):
     for NVIDIA's compiler, which keeps a ring indexed by a running head in local memory (that
-    version ran 3x slower than blur.cl's registers on an H100). Not for Mesa: it unrolls the
-    phases too and then takes minutes over a vec4 ring (139 s for rgba32f, 3 items, r = 8)."""
+    version ran 3x slower than blur.cl's registers on an H100; the phased one 1.4-2.9x faster
+    than it, reports/reference/h100-2026-12-25b). Not for Mesa: it unrolls the phases too and
+    then takes minutes over a vec4 ring (139 s for rgba32f, 3 items, r = 8)."""
     return "NVIDIA" in info.vendor.upper()
 
 
