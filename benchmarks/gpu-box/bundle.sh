@@ -36,10 +36,15 @@ warp_version=${WARP_VERSION:-$(python3 -c 'import warp; print(warp.__version__)'
 # A call carries 64 MiB: the tracked tree, bin/gl/whl (~2 MiB) and one part, with 2 MiB to spare.
 tree_mib=$(git ls-files -z | xargs -0 stat -c %s | awk '{s += $1} END {print int(s / 1048576) + 1}')
 part_mib=$(( 64 - tree_mib - 2 - 2 ))
+if [ "$part_mib" -lt 4 ]; then
+  echo "bundle: the tracked tree is $tree_mib MiB: a 64 MiB call has no room left for warp" >&2; exit 1
+fi
 tmp=$(mktemp -d)
-# the parts already here, joined again, if they are this version's whole tarball
+# the parts already here (in the order of their own names), joined again, if they are this
+# version's whole tarball
 if [ "$(cat .device/warp1/VERSION 2>/dev/null)" = "$warp_version" ] \
-   && cat .device/warp[0-9]*/warp.part.* > "$tmp/warp.tar.xz" 2>/dev/null \
+   && cat $(ls .device/warp[0-9]*/warp.part.* | awk -F/ '{print $NF, $0}' | sort | cut -d' ' -f2) \
+        > "$tmp/warp.tar.xz" 2>/dev/null \
    && cp "$(ls .device/warp[0-9]*/SHA256 | head -1)" "$tmp/" && (cd "$tmp" && sha256sum -c --quiet SHA256); then
   echo "bundle: warp $warp_version already here"
 else
@@ -51,7 +56,7 @@ else
      && tar -C site -cf - . | xz -T0 -6 > warp.tar.xz && sha256sum warp.tar.xz > SHA256)
 fi
 rm -rf .device/warp[0-9]*
-(cd "$tmp" && split -b "${part_mib}M" -d -a 1 warp.tar.xz warp.part.)
+(cd "$tmp" && split -b "${part_mib}M" -d -a 2 warp.tar.xz warp.part.)
 parts=$(ls "$tmp"/warp.part.* | wc -l)
 k=1
 for part in "$tmp"/warp.part.*; do
