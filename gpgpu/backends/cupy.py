@@ -5,6 +5,7 @@ from __future__ import annotations
 from gpgpu.backends import pci
 from gpgpu.backends.base import Device, DeviceInfo
 from gpgpu.backends.host import BASELINE_ONLY
+from gpgpu.errors import missing_package
 
 TIMER = "cuda-event"
 
@@ -13,7 +14,7 @@ def availability() -> str | None:
     try:
         import cupy
     except ImportError:
-        return "cupy is not installed (a peer baseline on CUDA machines: pip install cupy-cuda12x)"
+        return missing_package("cupy", " (a peer baseline on CUDA machines: pip install cupy-cuda12x)")
     try:
         if cupy.cuda.runtime.getDeviceCount() == 0:
             return "cupy sees no CUDA device"

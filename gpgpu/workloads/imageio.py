@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gpgpu.errors import GpgpuError
+from gpgpu.errors import GpgpuError, missing_package
 
 
 def _oiio():
     try:
         import OpenImageIO as oiio
     except ImportError:
-        raise GpgpuError("OpenImageIO is not installed (pip install 'gpgpu-bench[image]')") from None
+        raise GpgpuError(missing_package("OpenImageIO", " (pip install 'gpgpu-bench[image]')")) from None
     return oiio
 
 

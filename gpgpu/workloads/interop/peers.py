@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from gpgpu.errors import Skip
+from gpgpu.errors import Skip, missing_package
 
 _opened: dict[str, Any] = {}
 
@@ -53,4 +53,4 @@ def require_cupy() -> None:
     try:
         import cupy  # noqa: F401
     except ImportError:
-        raise Skip("cupy is not installed (pip install cupy-cuda12x on a CUDA machine)") from None
+        raise Skip(missing_package("cupy", " (pip install cupy-cuda12x on a CUDA machine)")) from None

@@ -79,10 +79,11 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
             finish.dispatch(1, {0: partials, 2: out, PAIRS: partials}, n=total_partials)
 
     report = device.kernel_report(pass1)
-    x, y = Inputs([c.x for c in chunks]), Inputs([c.y for c in chunks])
+    x = Inputs([c.x for c in chunks])
+    y = Inputs([c.y for c in chunks]) if "y" in inputs else x
     # the chunks' partials fold in the same second pass: each chunk adds at most one level
     chain = pl.serial_chain + len(chunks) - 1
-    return kernel_launch(device, cell, pl, x, y if "y" in inputs else x, out, run,
+    return kernel_launch(device, cell, pl, x, y, out, run,
                          occupancy.describe(info, pl.local_size, None, shared,
                                             **{k: v for k, v in report.items() if k != "shared_bytes"}),
                          serial_chain=chain, dispatch=list(grid), atomic=atomic, chunks=len(chunks))
