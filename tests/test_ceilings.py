@@ -4,6 +4,8 @@ expiry), the timer cross-check, end-to-end below kernel, and clpeak's report par
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,17 @@ def test_clpeak_report_parses_to_the_best_width():
     assert device["platform"] == "Portable Computing Language" and device["device"].startswith("pthread")
     assert device["read_gbps"] == 26.23 and device["fma_gflops"] == 28.93
     assert device["read_gbps_widths"]["float4"] == 25.36
+
+
+def test_clpeaks_vendors_folder_keeps_each_icds_library_loadable(tmp_path):
+    """The wheel's ICD names a library beside it (made absolute for clpeak); Debian's names a
+    bare soname in the loader's search path (kept bare: it was dropped, and clpeak saw no PoCL)."""
+    wheel = tmp_path / "wheel"
+    wheel.mkdir()
+    (wheel / "libpocl-abc.so").write_bytes(b"")
+    assert peers.icd_library(wheel, "libpocl-abc.so") == str(wheel / "libpocl-abc.so")
+    assert peers.icd_library(Path("/etc/OpenCL/vendors"), "libpocl.so.2.10.0") == "libpocl.so.2.10.0"
+    assert peers.icd_library(wheel, "sub/libmissing.so") is None
 
 
 def test_curve_cells_stay_exact_and_stream_enough_per_launch():

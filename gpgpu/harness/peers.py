@@ -42,15 +42,24 @@ def vendor_dirs() -> list[Path]:
     return [d for d in dirs if d.is_dir()]
 
 
+def icd_library(folder: Path, library: str) -> str | None:
+    """What an ICD file's library name means outside its folder: a name beside the file (the
+    pyopencl wheel's `libpocl-*.so`) is made absolute; another bare name (Debian's
+    `libpocl.so.2.10.0`) is left to the dynamic loader's search path; None for a path that does not exist."""
+    path = Path(library) if Path(library).is_absolute() else folder / library
+    if path.exists():
+        return str(path)
+    return library if "/" not in library else None
+
+
 def private_vendors(target: Path) -> Path:
-    """A vendors folder whose ICD files name their libraries by absolute path."""
+    """A vendors folder with every ICD pyopencl can see, each naming a library clpeak can load."""
     target.mkdir(parents=True, exist_ok=True)
     for folder in vendor_dirs():
         for icd in folder.glob("*.icd"):
-            library = icd.read_text().strip()
-            path = Path(library) if Path(library).is_absolute() else folder / library
-            if path.exists():
-                (target / f"{folder.name}-{icd.name}").write_text(str(path))
+            library = icd_library(folder, icd.read_text().strip())
+            if library:
+                (target / f"{folder.name}-{icd.name}").write_text(library)
     return target
 
 
