@@ -156,6 +156,23 @@ def test_clpeaks_vendors_folder_keeps_each_icds_library_loadable(tmp_path):
     assert peers.icd_library(wheel, "sub/libmissing.so") is None
 
 
+@pytest.mark.skipif(peers.clpeak_available() is not None, reason="clpeak is not installed (Debian: apt-get install clpeak)")
+def test_clpeak_measures_every_opencl_device_the_suite_can_build_on(tmp_path, monkeypatch):
+    """Live: clpeak, through the vendors folder made for it, reports each OpenCL device the suite
+    lists, and its figures land in the ceiling cache (Debian's PoCL was invisible to it)."""
+    from gpgpu.harness import runner
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    opencl = [d for d in runner.available_devices(runner.discover()) if d["backend"] == "opencl"]
+    if not opencl:
+        pytest.skip("no OpenCL device builds here (gpgpu devices says why)")
+    measured = peers.measure_clpeak(opencl)
+    for device in opencl:
+        figures = measured[device["slug"]]
+        assert figures["read_gbps"] > 0 and figures["fma_gflops"] > 0
+        assert ceiling_cache.peers(device["fingerprint"])["clpeak"]["fma_gflops"] == figures["fma_gflops"]
+
+
 def test_curve_cells_stay_exact_and_stream_enough_per_launch():
     from gpgpu.backends.base import DeviceInfo
 
