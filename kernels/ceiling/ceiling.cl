@@ -92,11 +92,17 @@ void ceiling_fma(const __global float* x, __global float* out, const unsigned in
     const VTYPE lanes = (VTYPE)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f, 8.0f, 9.0f, 10.0f, 11.0f, 12.0f,
                                 13.0f, 14.0f, 15.0f) * 0.0625f;
 #endif
+    // The chain loops are unrolled so that a[] lives in registers: rolled, PoCL 3.1 kept it in
+    // memory and reached 120 GFLOP/s where the unrolled chains reach 400 on the same two cores.
     VTYPE a[FMA_CHAINS];
+#pragma unroll
     for (int c = 0; c < FMA_CHAINS; ++c) a[c] = x[gid] + 0.125f * c + lanes;
-    for (int it = 0; it < FMA_ITERATIONS; ++it)
-        for (int c = 0; c < FMA_CHAINS; ++c) a[c] = a[c] * FMA_M + FMA_C;  // PoCL lowers fma() to a slow libm call; contraction is allowed
+    for (int it = 0; it < FMA_ITERATIONS; ++it) {
+#pragma unroll
+        for (int c = 0; c < FMA_CHAINS; ++c) a[c] = a[c] * FMA_M + FMA_C;  // PoCL 3.0 lowered fma() to a slow libm call; contraction is allowed
+    }
     VTYPE total = 0.0f;
+#pragma unroll
     for (int c = 0; c < FMA_CHAINS; ++c) total += a[c];
     out[gid] = horizontal(total);
 }
