@@ -82,7 +82,7 @@ def cannot_build(dev) -> str | None:
 def open_devices() -> list["OpenCLDevice"]:
     cl = _cl()
     seen: set[tuple] = set()
-    devices = []
+    by_slug: dict[str, tuple] = {}
     for platform in cl.get_platforms():
         for dev in platform.get_devices():
             # NVIDIA's platform can be listed twice (ICD file and driver): same device, same key.
@@ -91,9 +91,26 @@ def open_devices() -> list["OpenCLDevice"]:
             if key in seen:
                 continue
             seen.add(key)
-            if cannot_build(dev) is None:  # availability() names the ones left out
-                devices.append(OpenCLDevice(platform, dev))
-    return devices
+            if cannot_build(dev) is not None:  # availability() names the ones left out
+                continue
+            # Two PoCLs (the pyopencl wheel's and Debian's) show one CPU as two CPU devices of one
+            # slug: one hardware, so one device, the newer PoCL's (two would collide in the
+            # results). GPUs of one model are told apart by their PCI address instead.
+            slug = device_slug(platform, dev) if dev.type & cl.device_type.CPU else key
+            if slug not in by_slug or _version(dev.driver_version) > _version(by_slug[slug][1].driver_version):
+                by_slug[slug] = (platform, dev)
+    return [OpenCLDevice(platform, dev) for platform, dev in by_slug.values()]
+
+
+def _version(text: str) -> tuple[int, ...]:
+    """"3.1+debian" -> (3, 1); "3.0-rc2" -> (3, 0): the leading dotted numbers."""
+    found = re.match(r"\s*(\d+(?:\.\d+)*)", text)
+    return tuple(int(part) for part in found.group(1).split(".")) if found else ()
+
+
+def device_slug(platform, dev) -> str:
+    kind = "cpu" if dev.type & _cl().device_type.CPU else "gpu"
+    return f"opencl:{_platform_slug(platform)}:{_device_slug(dev, kind)}"
 
 
 def _platform_slug(platform) -> str:
@@ -204,7 +221,7 @@ class OpenCLDevice(Device):
         if kind == "cpu":
             llc = max(llc or 0, host_llc_bytes() or 0) or None
         return DeviceInfo(
-            slug=f"opencl:{_platform_slug(self.platform)}:{_device_slug(dev, kind)}",
+            slug=device_slug(self.platform, dev),
             backend="opencl",
             name=dev.name.strip(),
             vendor=dev.vendor.strip(),
