@@ -156,7 +156,7 @@ def test_clpeaks_vendors_folder_keeps_each_icds_library_loadable(tmp_path):
     assert peers.icd_library(wheel, "sub/libmissing.so") is None
 
 
-@pytest.mark.skipif(peers.clpeak_available() is not None, reason="clpeak is not installed (Debian: apt-get install clpeak)")
+@pytest.mark.skipif(peers.clpeak_available() is not None, reason=str(peers.clpeak_available()))
 def test_clpeak_measures_every_opencl_device_the_suite_can_build_on(tmp_path, monkeypatch):
     """Live: clpeak, through the vendors folder made for it, reports each OpenCL device the suite
     lists, and its figures land in the ceiling cache (Debian's PoCL was invisible to it)."""

@@ -82,7 +82,7 @@ def cannot_build(dev) -> str | None:
 def open_devices() -> list["OpenCLDevice"]:
     cl = _cl()
     seen: set[tuple] = set()
-    by_slug: dict[str, tuple] = {}
+    chosen: dict[object, tuple] = {}  # a CPU's slug, or a GPU's identity key -> (platform, device)
     for platform in cl.get_platforms():
         for dev in platform.get_devices():
             # NVIDIA's platform can be listed twice (ICD file and driver): same device, same key.
@@ -96,10 +96,10 @@ def open_devices() -> list["OpenCLDevice"]:
             # Two PoCLs (the pyopencl wheel's and Debian's) show one CPU as two CPU devices of one
             # slug: one hardware, so one device, the newer PoCL's (two would collide in the
             # results). GPUs of one model are told apart by their PCI address instead.
-            slug = device_slug(platform, dev) if dev.type & cl.device_type.CPU else key
-            if slug not in by_slug or _version(dev.driver_version) > _version(by_slug[slug][1].driver_version):
-                by_slug[slug] = (platform, dev)
-    return [OpenCLDevice(platform, dev) for platform, dev in by_slug.values()]
+            one = device_slug(platform, dev) if dev.type & cl.device_type.CPU else key
+            if one not in chosen or _version(dev.driver_version) > _version(chosen[one][1].driver_version):
+                chosen[one] = (platform, dev)
+    return [OpenCLDevice(platform, dev) for platform, dev in chosen.values()]
 
 
 def _version(text: str) -> tuple[int, ...]:
