@@ -29,8 +29,10 @@ NO_SHARED = ("atomic", "private")
 NATIVE_ADD = "atomicAdd(float) (GL_NV_shader_atomic_float)"
 CAS_LOOP = "atomicCompSwap loop on the float's bits"
 # An input past CHUNK_BYTES is held in buffers of that size, one pass-1 dispatch each, all writing
-# one partials array: NVIDIA's GL read a 1 GiB storage buffer at 2.24 TB/s where the same shader
-# read 512 MiB ones at 2.90 (H100, reports/reference/h100-2026-12-25b, gpu-unmet-4).
+# one partials array. Tried because NVIDIA's GL read a 1 GiB input at 2.24 TB/s and a 512 MiB one
+# at 2.90 (H100, reports/reference/h100-2026-12-25b); two 512 MiB chunks read 2.23 TB/s
+# (h100-2026-12-25c): the total input, not one buffer's size, is what GL is slow at. No gain
+# measured; it changes nothing at or below 512 MiB.
 CHUNK_BYTES = 2**29
 
 
