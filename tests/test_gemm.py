@@ -220,6 +220,56 @@ def test_glsl_chunked_k_is_the_one_pass_bit_for_bit():
         assert GEMM.check(c, inputs, ref, {"out": chunked}).ok
 
 
+def test_glsl_chunked_k_of_dot_blocked_starts_each_chunk_on_a_vec4():
+    """dot-blocked sums each chunk's vec4 lanes into the carried sum (another order of the same
+    additions): chunks begin on a multiple of 4, so only the last one has a k tail, and the chunked
+    result passes the same bound as one pass."""
+    glsl = [s for s in open_all() if s.startswith("glsl:")]
+    if not glsl:
+        pytest.skip(f"glsl: {backends.availability('glsl') or 'no device'}")
+    device = open_all()[glsl[0]]
+    features, saved = device.info.features, device.info.features.get("loop_limit")
+    c = cell(glsl[0], "dot-blocked", m=17, n=33, depth=301, activation="gelu")
+    inputs, ref = draw(c)
+    try:
+        features["loop_limit"] = 200
+        pl = geometry.plan(c)
+        chunks = pl.k_chunks(200)
+        assert len(chunks) > 1 and all(begin % 4 == 0 for begin, _ in chunks) and chunks[-1][1] == 301
+        assert all(pl.loop_iterations(end - begin) <= 200 for begin, end in chunks)
+        launch = GEMM.setup_for(c.variant, c.backend)(c, device, inputs)
+        assert launch.launch_shape["k_chunks"] == len(chunks)
+        launch.run()
+        device.synchronize()
+        verdict = GEMM.check(c, inputs, ref, launch.outputs())
+    finally:
+        features["loop_limit"] = saved
+    assert verdict.ok, verdict.detail
+
+
+@pytest.mark.parametrize("slug", [s for s in gemm_slugs() if s.startswith("opencl:")])
+def test_dot_blocked_sums_the_k_tail_past_its_widest_vectors(slug):
+    """float16 lanes along k: K = 7 is all tail, K = 1000 leaves 8 past the last whole vector,
+    K = 1024 none; 17 x 33 leaves rows and columns past the last whole 4x4 block."""
+    for k in (7, 1000, 1024):
+        c = cell(slug, "dot-blocked", m=17, n=33, depth=k, block="4x4", group="8x1", vector=16)
+        inputs, ref = draw(c)
+        got = measure(c, GEMM, open_all()[slug], inputs, ref, QUICK)
+        assert got["status"] == "verified", f"seed {SEED} {c.key()}: {got['status']}: {got['reason']}"
+
+
+def test_dot_blocked_owns_contiguous_blocks_and_shares_nothing():
+    """A work-item's R x C block: the grid covers every output once; X is read once per column of
+    blocks and W once per row of them (nothing is staged in local memory)."""
+    c = cell("opencl:any", "dot-blocked", m=17, n=33, depth=100, block="4x2", group="8x1", vector=16)
+    pl = geometry.plan(c)
+    assert pl.kernel == "dot" and pl.local_bytes == 0 and (pl.gx, pl.gy) == (8, 1)
+    gx, gy = pl.global_size
+    assert gx * pl.c >= 33 and gy * pl.r >= 17 and (gx - pl.gx) * pl.c < 33
+    traffic = geometry.own_traffic(pl)
+    assert traffic.bytes_read == 4 * (17 * 100 * 17 + 33 * 100 * 5) + 4 * 33  # 17 column blocks, 5 row blocks
+
+
 # ---- the check can fail -----------------------------------------------------------------------
 def test_check_rejects_wrong_layers():
     c = Cell("gemm", "library", "numpy:host", (("m", 40), ("n", 24), ("depth", 1000), ("activation", "gelu"),
@@ -266,6 +316,7 @@ def test_tolerance_is_gamma_k_plus_one():
     ("vec4", {"tile": "32x32x16", "block": "4x2", "vector": 4}, "multiple of vector=4"),
     ("vec4", {"tile": "32x32x16", "block": "4x8", "vector": 16}, "multiple of vector=16"),
     ("vec4", {"tile": "32x32x16", "block": "4x16", "vector": 5}, "vector=5"),
+    ("dot-blocked", {"block": "4x4", "vector": 5}, "vector=5"),
 ])
 def test_invalid_launch_combinations_are_skipped_with_the_reason(variant, params, words):
     c = cell("opencl:any", variant, m=64, n=64, depth=64, **params)

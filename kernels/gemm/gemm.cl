@@ -1,10 +1,11 @@
 // Dense layer core out = act(X @ W^T + b): the OpenCL twin of gemm.comp and gemm_warp.py, on the
 // launch geometry of gpgpu/workloads/gemm/geometry.py. Row-major: X (M, K), W (N, K), b (N), out (M, N).
 //
-// Defines: KERNEL_NAIVE (1: gemm_naive, 0: gemm_tiled), TM x TN (the work-group's output tile; naive:
-// its group shape), TK (k-depth of a staged slab), WR x WC (outputs per work-item), GX x GY (the
-// work-group: TN / WC along n, TM / WR along m), VEC4 (float4 global loads; local reads and
-// accumulators as vectors of VW lanes, VW dividing WC),
+// Defines: KERNEL_DOT (1: gemm_dot), else KERNEL_NAIVE (1: gemm_naive, 0: gemm_tiled), TM x TN (the
+// work-group's output tile; naive: its group shape), TK (k-depth of a staged slab), WR x WC (outputs
+// per work-item), GX x GY (the work-group: TN / WC along n, TM / WR along m), VEC4 (float4 global
+// loads; local reads and accumulators as vectors of VW lanes, VW dividing WC; gemm_dot: VW lanes
+// along k),
 // BUFFERS (2: double-buffered slabs, the next loaded while the current is multiplied), FUSED (1: bias
 // and activation in the store; 0: store X @ W^T, gemm_epilogue adds them in a second pass),
 // ACTIVATION (0 none, 1 relu, 2 gelu tanh form), GELU_C and GELU_CUBIC (float32 literals),
@@ -63,7 +64,58 @@ __kernel void gemm_epilogue(__global const float* b, __global float* out, const 
     if (n < N && m < M) FINISH(m, n, out[OUT_INDEX(m, n)])
 }
 
-#if KERNEL_NAIVE
+#ifndef KERNEL_DOT
+#define KERNEL_DOT 0
+#endif
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+
+#if KERNEL_DOT
+// dot-blocked: work-item (x, y) of the grid owns the WR x WC outputs at rows y WR + r and columns
+// x WC + c, each a dot product of a row of X and a row of W read along k as vectors of VW lanes
+// (multiplied lane by lane, the lanes summed at the end, then the k tail past the last whole
+// vector). No local memory and no barrier: PoCL keeps what lives across a barrier in memory, so
+// a barrier-free kernel is the one whose WR x WC vector accumulators stay in registers, and the
+// CPU's caches stage the rows. Rows past M (columns past N) read the last row and store nothing.
+typedef CAT(float, VW) dot_t;
+#if HALF_STORAGE
+#define LOADV(i, p) CAT(vload_half, VW)((i), (p))
+#else
+#define LOADV(i, p) CAT(vload, VW)((i), (p))
+#endif
+__kernel __attribute__((reqd_work_group_size(GX, GY, 1)))
+void gemm_dot(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
+              const uint M, const uint N, const uint K) {
+    const int m0 = get_global_id(1) * WR, n0 = get_global_id(0) * WC;
+    __global const ELEM* x[WR];
+    __global const ELEM* w[WC];
+    _Pragma("unroll") for (int r = 0; r < WR; ++r) x[r] = X + min(m0 + r, (int)M - 1) * K;
+    _Pragma("unroll") for (int c = 0; c < WC; ++c) w[c] = W + min(n0 + c, (int)N - 1) * K;
+    dot_t acc[WR][WC];
+    _Pragma("unroll") for (int r = 0; r < WR; ++r)
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] = (dot_t)(0.0f);
+    const int whole = (int)K / VW;
+    for (int kv = 0; kv < whole; ++kv) {
+        dot_t xv[WR], wv[WC];
+        _Pragma("unroll") for (int r = 0; r < WR; ++r) xv[r] = LOADV(kv, x[r]);
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) wv[c] = LOADV(kv, w[c]);
+        _Pragma("unroll") for (int r = 0; r < WR; ++r)
+            _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] = fma(xv[r], wv[c], acc[r][c]);
+    }
+    _Pragma("unroll") for (int r = 0; r < WR; ++r) {
+        if (m0 + r >= (int)M) break;
+        _Pragma("unroll") for (int c = 0; c < WC; ++c) {
+            float lanes[VW];
+            CAT(vstore, VW)(acc[r][c], 0, lanes);
+            float sum = 0.0f;
+            _Pragma("unroll") for (int j = 0; j < VW; ++j) sum += lanes[j];
+            for (int k = whole * VW; k < (int)K; ++k) sum += LOAD1(x[r], k) * LOAD1(w[c], k);
+            if (n0 + c < (int)N) STORE(m0 + r, n0 + c, sum)
+        }
+    }
+}
+
+#elif KERNEL_NAIVE
 // naive: one output per work-item, its rows of X and W straight from global memory.
 __kernel __attribute__((reqd_work_group_size(TN, TM, 1)))
 void gemm_naive(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
@@ -79,8 +131,6 @@ void gemm_naive(__global const ELEM* X, __global const ELEM* W, __global const f
 
 #else
 #define ITEMS (GX * GY)
-#define CAT_(a, b) a##b
-#define CAT(a, b) CAT_(a, b)
 #if VEC4
 typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 / 16 (AVX-512 on a CPU)
 #define VLOAD CAT(vload, VW)

@@ -2,8 +2,8 @@
 // Dense layer core out = act(X @ W^T + b): the GLSL twin of gemm.cl, on the launch geometry of
 // gpgpu/workloads/gemm/geometry.py. Row-major float buffers: X (M, K), W (N, K), b (N), out (M, N).
 //
-// Injected after #version: KERNEL_NAIVE / KERNEL_EPILOGUE (the entry this program is; neither: the
-// tiled kernel), TM x TN (output tile; naive: the group shape), TK, WR x WC (outputs per invocation),
+// Injected after #version: KERNEL_EPILOGUE / KERNEL_DOT / KERNEL_NAIVE (the entry this program is;
+// none: the tiled kernel), TM x TN (output tile; naive: the group shape), TK, WR x WC (outputs per invocation),
 // GX x GY (the work-group), VEC4 (vec4 local reads and accumulators; VEC4_GLOBAL: vec4 global loads
 // too, only where K % 4 == 0 so every row starts on a vec4), BUFFERS (2: double-buffered slabs),
 // FUSED, ACTIVATION (0 none, 1 relu, 2 gelu tanh form), GELU_C, GELU_CUBIC.

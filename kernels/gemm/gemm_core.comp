@@ -8,6 +8,10 @@
 // is false, so a hook must not read outside its buffer for any clamped (row, k).
 layout(local_size_x = GX, local_size_y = GY) in;
 
+#ifndef KERNEL_DOT
+#define KERNEL_DOT 0
+#endif
+
 uniform uint M;
 uniform uint N;
 uniform uint K;
@@ -87,6 +91,51 @@ void main() {
     uint n = (group % groups_n) * uint(GX) + gl_LocalInvocationID.x;
     uint m = (group / groups_n) * uint(GY) + gl_LocalInvocationID.y;
     if (n < N && m < M) outv[OUT_INDEX(m, n)] = activate(outv[OUT_INDEX(m, n)] + b[n]);
+}
+
+#elif KERNEL_DOT
+// dot-blocked (gemm.cl's gemm_dot): invocation (x, y) of the grid owns the WR x WC outputs at rows
+// y WR + r and columns x WC + c, each a dot product read along k as vec4s (X4 / W4 where K % 4 == 0,
+// else gathered from floats), multiplied lane by lane, the lanes summed at the end, then the k
+// tail of the last chunk. No shared memory, no barrier. Chunks begin on a multiple of 4.
+#if VEC4_GLOBAL
+#define LOADV(A, A4, i) LOAD4(A4, (i) / 4u)
+#else
+#define LOADV(A, A4, i) vec4(LOAD1(A, i), LOAD1(A, (i) + 1u), LOAD1(A, (i) + 2u), LOAD1(A, (i) + 3u))
+#endif
+void main() {
+    uint group = flat_group();
+    if (group >= group_count) return;
+    uint m0 = ((group / groups_n) * uint(GY) + gl_LocalInvocationID.y) * uint(WR);
+    uint n0 = ((group % groups_n) * uint(GX) + gl_LocalInvocationID.x) * uint(WC);
+    if (m0 >= M || n0 >= N) return;
+    uint xrow[WR];
+    uint wrow[WC];
+    for (int r = 0; r < WR; ++r) xrow[r] = min(m0 + uint(r), M - 1u) * K;  // clamped: lanes load anyway
+    for (int c = 0; c < WC; ++c) wrow[c] = min(n0 + uint(c), N - 1u) * K;
+    vec4 acc[WR * WC];
+    for (int i = 0; i < WR * WC; ++i) acc[i] = vec4(0.0);
+    uint whole_end = k_begin + (k_end - k_begin) / 4u * 4u;
+    for (uint k = k_begin; k < whole_end; k += 4u) {
+        vec4 xv[WR];
+        vec4 wv[WC];
+        for (int r = 0; r < WR; ++r) xv[r] = LOADV(X, X4, xrow[r] + k);
+        for (int c = 0; c < WC; ++c) wv[c] = LOADV(W, W4, wrow[c] + k);
+        for (int r = 0; r < WR; ++r)
+            for (int c = 0; c < WC; ++c) acc[r * WC + c] = fma(xv[r], wv[c], acc[r * WC + c]);
+    }
+    for (int r = 0; r < WR; ++r) {
+        uint m = m0 + uint(r);
+        if (m >= M) break;
+        for (int c = 0; c < WC; ++c) {
+            uint n = n0 + uint(c);
+            if (n >= N) break;
+            vec4 a = acc[r * WC + c];
+            float sum = start_sum(m, n) + ((a.x + a.y) + (a.z + a.w));
+            for (uint k = whole_end; k < k_end; ++k) sum += X_AT(m, k) * W_AT(n, k);
+            store(m, n, sum);
+        }
+    }
 }
 
 #elif KERNEL_NAIVE

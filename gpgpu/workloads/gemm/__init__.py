@@ -143,7 +143,8 @@ AXES = [
          help="tile-api, tile-prefetch: threads of a Warp tile block sharing its tiles on CUDA (Warp runs a CPU "
               "block on one thread)"),
     Axis("vector", "int", (4,), minimum=4, maximum=16, role="launch",
-         help="vec4: lanes of the vector type holding the block's C columns (4: float4; 8, 16: OpenCL's wider types)"),
+         help="vec4: lanes of the vector type holding the block's C columns (4: float4; 8, 16: OpenCL's wider "
+              "types); dot-blocked: lanes of the vectors read along k"),
 ]
 
 EPILOGUE = ("epilogue",)
@@ -166,6 +167,11 @@ VARIANTS = [
     Variant("prefetch", "blocked-2d with double-buffered local tiles: the next slab is loaded while the "
             "current one is multiplied, one barrier per slab", TILED_2D,
             traits=frozenset({"local", "blocked", "double-buffer"})),
+    Variant("dot-blocked", "an RxC block of dot products per work-item (C contiguous columns), its R rows of X "
+            "and C rows of W read along k as vectors of `vector` lanes, the lanes summed at the end; no local "
+            "memory and no barrier (a CPU's shape: the caches stage the rows, and PoCL keeps the accumulators in "
+            "registers, which it spills to memory across a barrier)", ("epilogue", "group", "block", "vector"),
+            traits=frozenset({"blocked", "vec4"})),
     Variant("simt-naive", "Warp SIMT: one output per thread, rows from global memory", EPILOGUE),
     Variant("simt-tiled", "Warp SIMT with an RxC register block of outputs per thread (Warp's SIMT code has "
             "no addressable shared memory: the block is in registers only)", ("epilogue", "block"),

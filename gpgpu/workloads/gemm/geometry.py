@@ -42,6 +42,11 @@ def invalid_launch(variant: str, params: dict) -> str | None:
         return None
     if variant == "simt-tiled":
         return None
+    if variant == "dot-blocked":
+        lanes = params["vector"]
+        if lanes not in VECTOR_WIDTHS:
+            return f"vector={lanes}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
+        return None
     tm, tn, tk = parse_tile(params["tile"])
     if variant == "blocked-1d":
         items = params["items"]
@@ -82,6 +87,10 @@ def plan(cell: Cell) -> Plan:
     if variant == "simt-tiled":
         r, c = parse_work(p["block"])
         return Plan(**common, tm=r, tn=c, tk=0, r=r, c=c)
+    if variant == "dot-blocked":
+        gx, gy = parse_group(p["group"])
+        r, c = parse_work(p["block"])
+        return Plan(**common, tm=gy * r, tn=gx * c, tk=0, r=r, c=c, lanes=p["vector"], dot=True)
     tm, tn, tk = parse_tile(p["tile"])
     if variant in ("tiled-local", "tile-api", "tile-prefetch"):
         r, c = 1, 1
@@ -97,9 +106,12 @@ def own_traffic(pl: Plan) -> Traffic:
     """Global bytes the variant moves: every output reads a row of X and of W (naive: 2 K floats per
     output, from the caches mostly); a tiled work-group reads its TM rows of X and TN rows of W once,
     so X is read once per column of tiles and W once per row of them; a register block of R x C
-    outputs reads R rows and C rows (X and W at their storage's element size). A separate epilogue
-    reads out back and writes it again."""
+    outputs reads R rows and C rows (X and W at their storage's element size; dot-blocked shares
+    nothing within its group: X is read once per column of blocks, W once per row of them). A
+    separate epilogue reads out back and writes it again."""
     gx, gy = pl.groups
+    if pl.dot:
+        gx, gy = -(-pl.n // pl.c), -(-pl.m // pl.r)
     read = pl.element * (pl.m * pl.k * gx + pl.n * pl.k * gy) + FLOAT * pl.n
     written = FLOAT * pl.m * pl.n
     if not pl.fused:

@@ -111,4 +111,5 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     )
 
 
-IMPLEMENTATIONS = {v: setup for v in ("naive", "tiled-local", "blocked-1d", "blocked-2d", "vec4", "prefetch")}
+IMPLEMENTATIONS = {v: setup for v in ("naive", "tiled-local", "blocked-1d", "blocked-2d", "vec4", "prefetch",
+                                      "dot-blocked")}

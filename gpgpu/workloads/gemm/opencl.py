@@ -1,6 +1,6 @@
 """gemm in OpenCL C (kernels/gemm/gemm.cl), on the launch geometry every language shares.
 
-One program per plan: gemm_naive or gemm_tiled, and gemm_epilogue (the separate pass) beside it.
+One program per plan: gemm_naive, gemm_dot or gemm_tiled, and gemm_epilogue (the separate pass) beside it.
 A separate epilogue is a second kernel on the same in-order queue; the timer spans both events."""
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ class Layer:
         pl.check_launch(info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
                      "the device's max work-group size")
         built = device.build(KERNEL_FILE, pl.defines())
-        self.name = "gemm_naive" if pl.tk == 0 else "gemm_tiled"
+        self.name = "gemm_" + pl.kernel
         self.kernel = built.kernel(self.name)
         self.epilogue = built.kernel("gemm_epilogue")
         self.report = device.kernel_report(built, self.name)
@@ -81,4 +81,5 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     )
 
 
-IMPLEMENTATIONS = {v: setup for v in ("naive", "tiled-local", "blocked-1d", "blocked-2d", "vec4", "prefetch")}
+IMPLEMENTATIONS = {v: setup for v in ("naive", "tiled-local", "blocked-1d", "blocked-2d", "vec4", "prefetch",
+                                      "dot-blocked")}

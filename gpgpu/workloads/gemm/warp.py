@@ -119,6 +119,8 @@ UNSUPPORTED = {
     "blocked-2d": _LOCAL + "; simt-tiled blocks in registers",
     "vec4": "Warp's arrays are read element by element (wp.vec4 loads need a vec4 array of k / 4 entries); "
             "tile_load vectorises its own loads (tile-api)",
+    "dot-blocked": "Warp's arrays are read element by element (no vector loads along k of a float array); "
+                   "simt-tiled is the same register block of dot products, read a float at a time",
     "prefetch": "Warp exposes no asynchronous copies or double-buffered shared tiles to SIMT code; "
                 "tile-prefetch double-buffers through the tile API",
 }

@@ -11,7 +11,10 @@ n0 = gx_id TN; its work-items form a GX x GY grid (GX = TN / C along n, GY = TM 
 owning an R x C register block: rows m0 + ty R + r and columns n0 + tx + c GX, so neighbouring
 work-items are on neighbouring columns, which a GPU's coalescing and PoCL's vectorisation across
 work-items both want. vec4 instead owns C contiguous columns, held as vectors of `lanes`. naive:
-one output per work-item, a TN x TM work-group, nothing staged (tk = 0)."""
+one output per work-item, a TN x TM work-group, nothing staged (tk = 0). dot (gemm's dot-blocked):
+nothing staged either (tk = 0); work-item (x, y) of the whole grid owns rows y R + r and the C
+contiguous columns x C + c, each output a dot product whose rows of X and W it reads along k as
+vectors of `lanes`."""
 
 from __future__ import annotations
 
@@ -79,6 +82,12 @@ class TilePlan:
     buffers: int = 1  # local slabs per operand: 2 double-buffers them (gemm's prefetch)
     fused: bool = True  # bias and activation in the store (False: gemm_epilogue's second pass)
     storage: str = "fp32"  # how X and W are stored (fp16: halves, converted on load; slabs stay float)
+    dot: bool = False  # dot-blocked: R x C dot products per work-item, rows read along k as vectors
+
+    @property
+    def kernel(self) -> str:
+        """Which kernel of gemm.cl / gemm_core.comp the plan runs: naive, dot or tiled."""
+        return "dot" if self.dot else "naive" if self.tk == 0 else "tiled"
 
     @property
     def vec4(self) -> bool:
@@ -126,7 +135,8 @@ class TilePlan:
     def defines(self, suffix: str = "f") -> dict[str, object]:
         """gemm.cl's / gemm_core.comp's defines for this call (suffix: a float literal's, "f" in
         OpenCL C, none in GLSL)."""
-        return {"KERNEL_NAIVE": int(self.tk == 0), "TM": self.tm, "TN": self.tn, "TK": max(self.tk, 1),
+        return {"KERNEL_NAIVE": int(self.kernel == "naive"), "KERNEL_DOT": int(self.dot),
+                "TM": self.tm, "TN": self.tn, "TK": max(self.tk, 1),
                 "WR": self.r, "WC": self.c, "GX": self.gx, "GY": self.gy, "VEC4": int(self.vec4),
                 "VW": max(self.lanes, 1), "BUFFERS": self.buffers, "FUSED": int(self.fused),
                 "HALF_STORAGE": int(self.half), "ACTIVATION": ACTIVATION_CODES[self.activation],
@@ -146,6 +156,8 @@ class TilePlan:
         """Loop trips of one invocation summing `k_length` columns, counted as llvmpipe counts them
         against its limit (every trip of every loop, the failing test included, nested loops
         together), as if no loop were unrolled: an upper bound."""
+        if self.dot:  # k / lanes vector trips, then per output its lanes and k tail (< lanes)
+            return math.ceil(k_length / self.lanes) + 2 + self.r * (self.c + 1) * (2 * self.lanes + 1)
         if self.tk == 0:
             return k_length + 2
         return math.ceil(k_length / self.tk) * self._slab_trips() + 2 + self.r * (self.c + 1)
@@ -159,11 +171,15 @@ class TilePlan:
         """Ranges of k [begin, end) each dispatch sums: all of k where loops are not limited; else
         the longest whole number of slabs whose loops stay within half the limit (partial sums
         carried between dispatches in out, in float32: the same additions in the same order as one
-        pass)."""
+        pass; dot sums each chunk's lanes into the carried sum, the same additions in another order,
+        inside the same bound)."""
         if not loop_limit:
             return [(0, self.k)]
         budget = loop_limit // 2  # a margin: the count is the driver's as measured
-        if self.tk == 0:
+        if self.dot:  # whole vectors per chunk, so every chunk but the last reads no k tail
+            tail = 2 + self.r * (self.c + 1) * (2 * self.lanes + 1)
+            longest = self.lanes * max(1, budget - tail)
+        elif self.tk == 0:
             longest = max(1, budget - 2)
         else:
             longest = self.tk * max(1, (budget - 2 - self.r * (self.c + 1)) // self._slab_trips())
