@@ -2,8 +2,9 @@
 # The one job the GPU box runs (see README "On the GPU box"). From the project root there:
 #     bash benchmarks/gpu-box/run.sh [--deadline S] STEP...
 # STEP is `verify` (every variant of every workload, once, on the GPU devices; `verify:warp` on one
-# backend's, for a backend that arrived later), `devices`, `gl-residency` (gl_residency.py), or a
-# matrix file (gpu-bars, gpu-headline, gpu, ..., or a path) to run with --resume.
+# backend's, for a backend that arrived later), `devices`, `gl-residency` (gl_residency.py),
+# `gl-read-size` (gl_read_size.py), or a matrix file (gpu-bars, gpu-headline, gpu, ..., or a path)
+# to run with --resume.
 # Everything runs under one deadline (default 540 s, inside the box's 10-minute limit per command):
 # a matrix gets SIGINT at the deadline, which the harness turns into "interrupted, cells kept".
 # Whatever happened, the databases, the logs and `gpgpu devices` end up in $OUT, so every call
@@ -72,6 +73,11 @@ for step in "${steps[@]}"; do
       timeout -s INT -k 10 "$left" python3 benchmarks/gpu-box/gl_residency.py --out "$out/gl-residency.json" \
         > "$out/gl-residency.txt" 2>&1
       echo "gpu-box: gl-residency exit $?"; cat "$out/gl-residency.txt" ;;
+    gl-read-size)  # why GL reads 1 GiB slower than 512 MiB (see the script's docstring)
+      echo "gpu-box: gl-read-size (${left} s left)"
+      timeout -s INT -k 10 "$left" python3 benchmarks/gpu-box/gl_read_size.py --out "$out/gl-read-size.json" \
+        > "$out/gl-read-size.txt" 2>&1
+      echo "gpu-box: gl-read-size exit $?"; cat "$out/gl-read-size.txt" ;;
     verify|verify:*)
       only=(); name=verify
       if [ "$step" != verify ]; then only=(--backend "${step#verify:}"); name=verify-${step#verify:}; fi
