@@ -1,9 +1,9 @@
 """`gpgpu compare --confirm`: suspects are measured again, A's code and B's in turns, and a verdict
 stands only when every round agrees. Synthetic rounds for the rule; live runs for the whole path:
-two runs of the same code confirm no slower cell at 10%, and a slowdown of about 1.3x planted in
-one OpenCL kernel (a kernels tree given by --kernel-dir; 1.35x strided, 1.45x contiguous on PoCL
-at 2^24) is confirmed. Paired rounds (one process, both sides' kernels in turns): the same code
-confirms no slower cell, and about 1.3x planted in GLSL's vec4 reduce is caught at 10 %."""
+two runs of the same code confirm no slower cell at 10%, and a slowdown of about 1.25x planted in
+one OpenCL kernel (a kernels tree given by --kernel-dir; 1.22-1.30x in paired rounds on PoCL at
+2^24) is caught at 10 %; the same for about 1.3x planted in GLSL's vec4 reduce. Both runs' code is
+this gpgpu package, so the rounds are paired (one process, both sides' kernels in turns)."""
 
 from __future__ import annotations
 
@@ -139,6 +139,18 @@ def test_paired_suspects_take_a_difference_the_first_test_could_not_call_or_coul
     assert confirm.suspects([hidden, blind, within], 0.10, paired=True) == [hidden, blind]
 
 
+def test_paired_suspects_take_a_cell_too_slow_for_its_first_look_to_judge():
+    """A cell with 4 samples a side is unknown to the first test; paired rounds sample it themselves
+    (a cell unknown because a side skipped is not measured again)."""
+    undersampled = Row("reduce/x", "unknown", "too few", device="opencl:x",
+                       decision=Decision("unknown", "too few samples (4 in A, 3 in B; need 5)"))
+    skipped = Row("reduce/y", "unknown", "skipped in B", device="opencl:x")
+    assert confirm.suspects([undersampled, skipped], 0.10) == []
+    assert confirm.suspects([undersampled, skipped], 0.10, paired=True) == [undersampled]
+    confirm._judge_paired(undersampled, paired_rounds([1.01, 0.99]), threshold=0.10)
+    assert undersampled.verdict == "same" and undersampled.extra["confirmed"] is False, undersampled.reason
+
+
 def test_two_first_paired_rounds_within_half_the_threshold_end_the_cell_there(monkeypatch):
     cells = [cell("reduce/x"), cell("reduce/y")]
     calls = []
@@ -199,20 +211,21 @@ access = ["strided", "contiguous"]
 VEC4_LOOP_END = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));"""
-# The plant: a work-item's loads four times again, in a dependent chain (about 2.5x the kernel's
-# time on PoCL here). On this shared 2-core VM a fresh process's time for the same 2^24 cell spans
-# about 2x (4.4 to 9.7 ms measured), so a smaller plant (half the loads again: 1.35x) was confirmed
-# only when the rounds' processes happened to land alike; confirming needs the change to exceed the
-# machine's process-to-process spread.
-PLANTED = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
-    }
-    float planted = 0.0f;  // the loads four times again, kept alive by a test that is never true
-    for (int rep = 0; rep < 4; ++rep) {
-        for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
+# The plant: a work-item's loads once again, in a dependent chain. Paired rounds (one process timing
+# A's and B's kernels in turns; both runs are this gpgpu package, B with --kernel-dir) read it
+# 1.22-1.30 x on Debian's PoCL 3.1 here (2026-12-25, Zen 5 VM), strided and contiguous alike, where
+# separate runs of the unchanged code spread up to 2.7 x: in 6 trials of the two tests below (fresh
+# runs each) the plant was confirmed slower in every one at 10 % and the same code never was.
+OPENCL_PLANT_REPEATS = 1
+PLANTED = f"""        if (i < n4) acc = COMBINE(acc, LOAD4(i));
+    }}
+    float planted = 0.0f;  // the loads again, kept alive by a test that is never true
+    for (int rep = 0; rep < {OPENCL_PLANT_REPEATS}; ++rep) {{
+        for (int k = 0; k < ITEMS_PER_THREAD; ++k) {{
             const size_t i = ELEMENT(gid, k, stride);
             if (i < n4) planted = planted * 1.0001f + LOAD4(i).x;
-        }
-    }
+        }}
+    }}
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
     if (planted == 12345.678f) value += 1e-30f;"""
 
@@ -251,18 +264,18 @@ def runs(tmp_path_factory):
 
 
 def test_the_same_code_twice_confirms_no_slower_cell(runs):
-    result = gpgpu("compare", f"{runs}#1", f"{runs}#2", "--fail-on", "slower:10%", "--confirm", "3", "--json")
+    result = gpgpu("compare", f"{runs}#1", f"{runs}#2", "--fail-on", "slower:10%", "--confirm", "5", "--json")
     data = json.loads(result.stdout)
     assert not [c for c in data["cells"] if c["verdict"] == "slower"], data["counts"]
     assert result.returncode == 0, result.stderr
 
 
 def test_a_planted_slowdown_is_confirmed(runs):
-    # the planted chain makes vec4 2.3-2.8x slower; on two shared cores an untouched kernel once
-    # read 12 % slower through all three rounds, so the bar here is 30 %, not CI's usual 10 %
-    result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:30%", "--confirm", "3", "--json")
+    """About 1.25 x planted in OpenCL's vec4 reduce is caught at the CI gate's 10 %, the untouched
+    coarsened kernel of the same runs is not called slower."""
+    result = gpgpu("compare", f"{runs}#1", f"{runs}#3", "--fail-on", "slower:10%", "--confirm", "5", "--json")
     vec4, others = planted_and_untouched(result)
-    assert any(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
+    assert all(c["verdict"] == "slower" and c["extra"].get("confirmed") for c in vec4), \
         [(c["verdict"], c["reason"]) for c in vec4]
     assert not [c for c in others if c["verdict"] == "slower"], [c["reason"] for c in others]
     assert result.returncode == 1
@@ -312,8 +325,7 @@ def test_paired_rounds_of_the_same_code_confirm_no_slower_cell(glsl_runs):
 
 def test_paired_rounds_catch_a_planted_slowdown_at_10_percent(glsl_runs):
     """A slowdown planted in one kernel is caught at --fail-on slower:10% (see PLANT_REPEATS: about
-    1.3 x is caught in most trials here, the CI plant is larger), where rounds of whole processes
-    (the OpenCL case above) need about 2.5 x on this VM."""
+    1.3 x is caught in most trials here, the CI plant is larger)."""
     result = gpgpu("compare", f"{glsl_runs}#1", f"{glsl_runs}#3", "--fail-on", "slower:10%", "--confirm", "5",
                    "--json")
     vec4, others = planted_and_untouched(result)

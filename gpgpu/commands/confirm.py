@@ -159,7 +159,9 @@ def suspects(rows: list[compare.Row], threshold: float, paired: bool = False) ->
     beyond the threshold, significant or not, and every row whose noise floor was above the
     threshold. Paired rounds tell a change from the machine, so they are worth spending where one
     run's noise hid the test (on llvmpipe a 1.3 x planted slowdown read p = 0.11 under a 413 % noise
-    floor in one pair of runs, and B/A 0.81 under 140 % in another)."""
+    floor in one pair of runs, and B/A 0.81 under 140 % in another), and every row left unknown for
+    too few samples on a side (a slow cell that one run's budget sampled 3-4 times: on PoCL here a
+    40 ms reduce was never judged otherwise), since each paired round samples both sides itself."""
     out = []
     for r in rows:
         d = r.decision
@@ -169,7 +171,8 @@ def suspects(rows: list[compare.Row], threshold: float, paired: bool = False) ->
         # paired: also a cell whose first look was blind to a change of the threshold's size (its noise
         # floor above the threshold), whichever way its medians fell
         blind = paired and r.verdict == "same" and d is not None and d.floor is not None and d.floor > threshold
-        if r.verdict in FLAGGED or masked or blind:
+        undersampled = paired and r.verdict == "unknown" and d is not None and d.reason.startswith(compare.TOO_FEW)
+        if r.verdict in FLAGGED or masked or blind or undersampled:
             out.append(r)
     return out
 

@@ -43,6 +43,7 @@ NOISE_K = 3.0
 DRIFT_K = 3.0
 DRIFT_MIN_CELLS = 8  # fewer matched cells on a device: no drift estimate
 MIN_SAMPLES = 5
+TOO_FEW = "too few samples"  # an unknown whose sides both verified: a slow cell, not a skip
 RESAMPLES = 1000
 DEFAULT_THRESHOLD = 0.05
 FAILED = ("failed", "timeout", "crashed")
@@ -122,7 +123,7 @@ def decide(a, b, noise_a: float | None = None, noise_b: float | None = None,
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.size < MIN_SAMPLES or b.size < MIN_SAMPLES:
-        return Decision("unknown", f"too few samples ({a.size} in A, {b.size} in B; need {MIN_SAMPLES})")
+        return Decision("unknown", f"{TOO_FEW} ({a.size} in A, {b.size} in B; need {MIN_SAMPLES})")
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))) or a.min() <= 0 or b.min() <= 0:
         return Decision("unknown", "samples that are not positive finite times")
     ratio = float(np.median(b) / np.median(a))
