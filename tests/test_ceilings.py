@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import open_all
+
 from gpgpu.harness import ceiling_cache, measure, peers
 from gpgpu.readout import ceilings, tables, timers
 from gpgpu.workloads import ceiling
@@ -189,6 +191,48 @@ def test_curve_cells_stay_exact_and_stream_enough_per_launch():
     want = ceiling.fma_reference(x, 2, 4)
     assert want.shape == (8,) and np.allclose(want, want[0])
     assert {c.p["vector_width"] for c in fma} >= {16}
+
+
+def test_a_gpus_small_sets_are_read_by_enough_work_groups_to_fill_it():
+    """On a GPU a 32 KiB set covered once is two work-groups (173 GB/s on an H100, far below its
+    L1s): every curve launch there holds CURVE_FILL work-items, replicas of the set's grid, and
+    still streams its bytes with exact partials; a CPU's curve keeps one replica."""
+    from gpgpu.backends.base import DeviceInfo
+
+    gpu = DeviceInfo(slug="opencl:nvidia:h100", backend="opencl", name="H100", vendor="NVIDIA", kind="gpu",
+                     llc_bytes=50 * 2**20, max_alloc_bytes=2**34, global_mem_bytes=80 * 2**30)
+    curve = [c for c in ceiling.cells_for(gpu) if c.variant in ("read", "copy") and c.p["passes"] * c.p["replicas"] > 1]
+    assert {ceiling.working_set_of(c) for c in curve} >= {2**15, 2**18}
+    for cell in curve:
+        p = cell.p
+        assert ceiling.stream_groups(cell) * p["local_size"] >= ceiling.CURVE_FILL["gpu"], cell.key()
+        assert ceiling.stream_groups(cell) == ceiling.set_groups(cell) * p["replicas"]
+        assert p["items_per_thread"] * p["vector_width"] * p["passes"] <= 2**22
+        assert ceiling.WORKLOAD.traffic(cell).bytes_read >= 4 * p["n"] * p["replicas"] * p["passes"] // 2
+    cpu = DeviceInfo(slug=SLUG, backend="opencl", name="d", vendor="v", kind="cpu", llc_bytes=2**22,
+                     max_alloc_bytes=2**34)
+    assert {c.p.get("replicas", 1) for c in ceiling.cells_for(cpu) if c.variant != "fma"} == {1}
+
+
+@pytest.mark.parametrize("slug", [s for s in open_all() if s.split(":")[0] in ("opencl", "glsl", "warp")])
+def test_replicas_read_and_copy_the_whole_set_each(slug):
+    """replicas = 3 of a 64 KiB set: the read's partials sum to three times the set (exact
+    integers), the copy is the set bit for bit; a kernel that read only its own third fails."""
+    from gpgpu.harness.measure import MeasureConfig, measure
+
+    device = open_all()[slug]
+    width = 16 if slug.startswith("opencl") else 4
+    for variant in ("read", "copy"):
+        cell = Cell("ceiling", variant, slug, (("n", 2**14), ("passes", 2), ("replicas", 3), ("local_size", 16),
+                                               ("items_per_thread", 8), ("access", "contiguous"),
+                                               ("vector_width", width)))
+        inputs = ceiling.WORKLOAD.make_inputs(cell.p, np.random.default_rng(3))
+        reference = ceiling.WORKLOAD.reference(cell.p, inputs)
+        got = measure(cell, ceiling.WORKLOAD, device, inputs, reference,
+                      MeasureConfig(warmup=0, min_samples=2, max_samples=2, budget_s=0.01, end_to_end_budget_s=0))
+        assert got["status"] == "verified", f"{cell.key()}: {got['status']}: {got['reason']}"
+        if variant == "read":
+            assert reference["total"] == 6 * float(inputs["x"].astype(np.float64).sum())
 
 
 def test_a_cell_above_the_roof_of_its_hardware_names_that_roof_when_its_backend_has_none():

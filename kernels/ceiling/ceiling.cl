@@ -3,8 +3,11 @@
 // FMA_M, FMA_C.
 // read and copy stream the working set `passes` times per launch (a runtime argument): a small
 // working set then measures its cache level's bandwidth instead of the launch overhead. Each
-// pass hands every chunk to the next work-item (chunk = (gid + pass) mod the grid), so no pass
+// pass hands every chunk to the next work-item (chunk = (gid + pass) mod set_items), so no pass
 // reads what the work-item read before and nothing can be kept in registers across passes.
+// set_items work-items cover the set once; a launch of several times that many (replicas, a
+// GPU's small sets) has every replica read the whole set, so the set's cache level is read by
+// enough work-groups to fill the device.
 
 #if ACCESS_CONTIGUOUS
 #define ELEMENT(owner, k, stride) ((owner) * ITEMS_PER_THREAD + (k))
@@ -36,11 +39,11 @@ inline float horizontal(float v) { return v; }
 // Read-only stream: four vector accumulators per work-item; one partial sum out per work-item.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
 void ceiling_read(const __global VTYPE* x, __global float* partial, const unsigned int n4,
-                  const unsigned int passes) {
-    const size_t gid = get_global_id(0), stride = get_global_size(0);
+                  const unsigned int passes, const unsigned int set_items) {
+    const size_t gid = get_global_id(0), stride = set_items, in_set = gid % stride;
     VTYPE acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f;
     for (unsigned int pass = 0; pass < passes; ++pass) {
-        const size_t owner = (gid + pass) % stride;
+        const size_t owner = (in_set + pass) % stride;
         int k = 0;
         for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
             const size_t i0 = ELEMENT(owner, k, stride), i1 = ELEMENT(owner, k + 1, stride);
@@ -63,10 +66,11 @@ void ceiling_read(const __global VTYPE* x, __global float* partial, const unsign
 
 // Read + write stream.
 __kernel __attribute__((reqd_work_group_size(LOCAL_SIZE, 1, 1)))
-void ceiling_copy(const __global VTYPE* x, __global VTYPE* y, const unsigned int n4, const unsigned int passes) {
-    const size_t gid = get_global_id(0), stride = get_global_size(0);
+void ceiling_copy(const __global VTYPE* x, __global VTYPE* y, const unsigned int n4, const unsigned int passes,
+                  const unsigned int set_items) {
+    const size_t gid = get_global_id(0), stride = set_items, in_set = gid % stride;
     for (unsigned int pass = 0; pass < passes; ++pass) {
-        const size_t owner = (gid + pass) % stride;
+        const size_t owner = (in_set + pass) % stride;
         for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
             const size_t i = ELEMENT(owner, k, stride);
             if (i < n4) y[i] = x[i];

@@ -4,13 +4,15 @@
 // work-item), VECTOR_WIDTH (fma: 1 or 4 lanes per chain), FMA_ITERATIONS, FMA_CHAINS, FMA_M,
 // FMA_C, and one entry: KERNEL_READ, KERNEL_COPY or KERNEL_FMA. Uniforms: n (vec4s for
 // read/copy, threads for fma), passes (times read/copy stream the set; each pass hands every
-// chunk to the next invocation, as in ceiling.cl) and group_count (the real number of
+// chunk to the next invocation, as in ceiling.cl), set_items (invocations covering the set once;
+// more of them read it again, as ceiling.cl's replicas) and group_count (the real number of
 // work-groups, folded by the host into a 2-D dispatch). Bindings: 0 input, 1 output.
 
 layout(local_size_x = LOCAL_SIZE) in;
 
 uniform uint n;
 uniform uint passes;
+uniform uint set_items;
 uniform uint group_count;
 
 // Work-groups beyond GL_MAX_COMPUTE_WORK_GROUP_COUNT.x arrive as rows of a 2-D grid.
@@ -31,10 +33,10 @@ void main() {
     uint group = flat_group();
     if (group >= group_count) return;  // the padding of the 2-D grid
     uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
-    uint stride = group_count * uint(LOCAL_SIZE);
+    uint stride = set_items, in_set = gid % stride;
     vec4 acc0 = vec4(0.0), acc1 = vec4(0.0), acc2 = vec4(0.0), acc3 = vec4(0.0);
     for (uint pass = 0u; pass < passes; ++pass) {
-        uint owner = (gid + pass) % stride;
+        uint owner = (in_set + pass) % stride;
         int k = 0;
         for (; k + 3 < ITEMS_PER_THREAD; k += 4) {
             uint i0 = ELEMENT(owner, k, stride), i1 = ELEMENT(owner, k + 1, stride);
@@ -65,9 +67,9 @@ void main() {
     uint group = flat_group();
     if (group >= group_count) return;
     uint gid = group * uint(LOCAL_SIZE) + gl_LocalInvocationID.x;
-    uint stride = group_count * uint(LOCAL_SIZE);
+    uint stride = set_items, in_set = gid % stride;
     for (uint pass = 0u; pass < passes; ++pass) {
-        uint owner = (gid + pass) % stride;
+        uint owner = (in_set + pass) % stride;
         for (int k = 0; k < ITEMS_PER_THREAD; ++k) {
             uint i = ELEMENT(owner, k, stride);
             if (i < n) y[i] = x[i];

@@ -1,7 +1,8 @@
 """Device ceilings in NVIDIA Warp, mirroring ceiling.cl.
 
 read and copy take their launch shape as arguments (items_per_thread as wp.vec4s per work-item,
-the global size as the grid stride, contiguous != 0 for one chunk per work-item, passes over the
+the work-items covering the set once as the grid stride (a launch of several times that many
+reads the set once per replica), contiguous != 0 for one chunk per work-item, passes over the
 working set, each pass handing every chunk to the next work-item as in ceiling.cl), so they are
 plain module-scope kernels. fma's chain count, lane count, step count and constants must be
 compile-time (the chains live in registers): a factory builds one kernel per constant set, in
@@ -26,7 +27,7 @@ def ceiling_read(x: wp.array[wp.vec4], partial: wp.array[wp.float32], n4: int, s
     acc3 = wp.vec4(0.0)
     full = items - items % 4
     for p in range(passes):
-        owner = (gid + p) % stride
+        owner = (gid % stride + p) % stride
         base = owner  # ELEMENT(owner, k, stride) of ceiling.cl, written as base + k * step
         step = stride
         if contiguous != 0:
@@ -60,7 +61,7 @@ def ceiling_copy(x: wp.array[wp.vec4], y: wp.array[wp.vec4], n4: int, stride: in
     """Read + write stream of vec4s."""
     gid = wp.tid()
     for p in range(passes):
-        owner = (gid + p) % stride
+        owner = (gid % stride + p) % stride
         base = owner
         step = stride
         if contiguous != 0:

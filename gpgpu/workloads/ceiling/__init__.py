@@ -8,8 +8,11 @@ The *fixed* ceilings are the best over a small sweep of launch shapes at a worki
 max(256 MiB, 4 x last-level cache), capped by the device's largest buffer (GL: the storage-block
 limit); the size used is each cell's `n`. Beside them, the *bandwidth curve*: read and copy at
 working sets from 32 KiB (L1) up, each launch streaming the set `passes` times (at least
-CURVE_BYTES per launch), so a small set measures its cache level, not the launch overhead. Every
-cell is judged against the roof at its own working set (readout/ceilings.py).
+CURVE_BYTES per launch), so a small set measures its cache level, not the launch overhead. On a
+GPU a small set covered once is a few work-groups (32 KiB: two of 256 work-items, 173 GB/s on an
+H100, a hundredth of its L1s): there the launch holds `replicas` copies of the set's grid, each
+reading the whole set, CURVE_FILL work-items in all. Every cell is judged against the roof at its
+own working set (readout/ceilings.py).
 
 Ceiling cells measure with their own stopping rule (CEILING_MEASURE: a 1% noise target, at
 least 10 samples), whatever the preset's, since every fraction of a run depends on them.
@@ -42,6 +45,7 @@ CURVE_SHAPES = {"gpu": [(256, 4, "strided", 4)], "cpu": [(16, 16, "contiguous", 
 CURVE_WIDTHS = {"opencl": 16}  # the curve's vector width where an API has float16; 4 elsewhere
 CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3, L3, DRAM
 CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
+CURVE_FILL = {"gpu": 2**18}  # work-items a GPU curve launch holds at least (replicas of a small set)
 # FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
 FMA_SHAPES = {"gpu": [(256, 8, 1), (256, 16, 1), (128, 8, 4)], "cpu": [(64, 16, 16), (256, 8, 16), (64, 16, 4)]}
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**14}  # a few ms a launch: long enough to outlast scheduling noise
@@ -51,6 +55,8 @@ PATTERN = 2**16  # the stream's values repeat with this period (drawn once, seed
 AXES = [
     Axis("n", "pow2", (2**26,), minimum=2**10, maximum=2**30, help="float32 elements (read, copy) or threads (fma)"),
     Axis("passes", "int", (1,), minimum=1, maximum=2**20, help="times one launch streams the working set"),
+    Axis("replicas", "int", (1,), minimum=1, maximum=2**16,
+         help="copies of the working set's grid in one launch, each reading the whole set (a GPU's small sets)"),
     Axis("local_size", "int", (256,), minimum=1, maximum=1024, role="launch"),
     Axis("items_per_thread", "int", (4,), minimum=1, maximum=65536, role="launch"),
     Axis("access", "str", ("strided",), choices=("strided", "contiguous"), role="memory"),
@@ -58,7 +64,7 @@ AXES = [
     Axis("chains", "int", (8,), minimum=1, maximum=32, role="launch", help="independent FMA chains per work-item"),
 ]
 
-STREAM_AXES = ("passes", "local_size", "items_per_thread", "access", "vector_width")
+STREAM_AXES = ("passes", "replicas", "local_size", "items_per_thread", "access", "vector_width")
 VARIANTS = [
     Variant("read", "read-only vector stream, four accumulators", STREAM_AXES),
     Variant("copy", "vector read + write stream", STREAM_AXES),
@@ -85,7 +91,7 @@ class Ceiling(Workload):
         n, block = params["n"], inputs["block"]
         whole, rest = divmod(n, block.size)
         total = whole * float(block.sum(dtype=np.float64)) + float(block[:rest].sum(dtype=np.float64))
-        return {"total": total * params.get("passes", 1)}
+        return {"total": total * params.get("passes", 1) * params.get("replicas", 1)}
 
     def check(self, cell: Cell, inputs: dict, reference: dict, outputs: dict,
               context: dict | None = None) -> Check:
@@ -109,10 +115,10 @@ class Ceiling(Workload):
                                                f"{p['vector_width']} lanes")
 
     def traffic(self, cell: Cell) -> Traffic:
-        """Bytes streamed per launch (the working set times its passes); the working set itself
-        (what decides the cache level) is `n` elements."""
+        """Bytes streamed per launch (the working set times its passes and replicas); the working
+        set itself (what decides the cache level) is `n` elements."""
         p = cell.p
-        n, passes = p["n"], p.get("passes", 1)
+        n, passes = p["n"], p.get("passes", 1) * p.get("replicas", 1)
         if cell.variant == "read":
             return Traffic(4 * n * passes, 0, n * passes, kind="read")
         if cell.variant == "copy":
@@ -165,11 +171,13 @@ def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[
             for variant in ("read", "copy"):
                 n = size // 4 // (2 if variant == "copy" else 1)  # copy's working set is both buffers
                 ipt_here = max(1, min(ipt, n // (width * ls)))  # a few work-groups at least
-                passes = min(max(1, CURVE_BYTES // size), exact_passes(ipt_here, width))
+                set_items = math.ceil(n // width / ipt_here / ls) * ls
+                replicas = max(1, CURVE_FILL.get(info.kind, 0) // set_items)
+                passes = min(max(1, CURVE_BYTES // (size * replicas)), exact_passes(ipt_here, width))
                 limit = info.features.get("loop_limit")
                 if limit:  # Mesa's software rasterizers end a shader's loops after this many steps
                     passes = max(1, min(passes, limit // (2 * (ipt_here + 1))))
-                cells.append(_stream_cell(info, variant, n, passes, ls, ipt_here, access, width))
+                cells.append(_stream_cell(info, variant, n, passes, ls, ipt_here, access, width, replicas))
     for ls, chains, width in FMA_SHAPES[info.kind]:
         cells.append(Cell("ceiling", "fma", info.slug, (("n", FMA_THREADS[info.kind]), ("local_size", ls),
                                                          ("chains", chains), ("vector_width", width))))
@@ -177,9 +185,10 @@ def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[
 
 
 def _stream_cell(info: DeviceInfo, variant: str, n: int, passes: int, ls: int, ipt: int, access: str,
-                 width: int) -> Cell:
-    return Cell("ceiling", variant, info.slug, (("n", n), ("passes", passes), ("local_size", ls),
-                                                ("items_per_thread", ipt), ("access", access), ("vector_width", width)))
+                 width: int, replicas: int = 1) -> Cell:
+    return Cell("ceiling", variant, info.slug, (("n", n), ("passes", passes), ("replicas", replicas),
+                                                ("local_size", ls), ("items_per_thread", ipt), ("access", access),
+                                                ("vector_width", width)))
 
 
 def exact_passes(items: int, width: int) -> int:
@@ -206,11 +215,21 @@ def working_set_of(cell: Cell) -> int:
     return 4 * n * (1 if cell.variant == "read" else 2)
 
 
-def stream_groups(cell: Cell) -> int:
-    """Work-groups of a read/copy launch: each work-item takes items_per_thread vectors."""
+def set_groups(cell: Cell) -> int:
+    """Work-groups covering the working set once: each work-item takes items_per_thread vectors."""
     p = cell.p
     vectors = p["n"] // p.get("vector_width", 4)
     return math.ceil(math.ceil(vectors / p["items_per_thread"]) / p["local_size"])
+
+
+def set_items(cell: Cell) -> int:
+    """Work-items covering the working set once (the kernels' grid stride)."""
+    return set_groups(cell) * cell.p["local_size"]
+
+
+def stream_groups(cell: Cell) -> int:
+    """Work-groups of a read/copy launch: the set's, once per replica."""
+    return set_groups(cell) * cell.p.get("replicas", 1)
 
 
 def fma_groups(cell: Cell) -> int:

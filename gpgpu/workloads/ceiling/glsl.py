@@ -11,6 +11,7 @@ from gpgpu.workloads.ceiling import (
     fma_groups,
     input_strategy,
     require_vector_width,
+    set_items,
     stream_groups,
     working_set_of,
 )
@@ -57,7 +58,10 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     # one host array per size for the checks' downloads: a fresh gigabyte each time costs seconds
     host = device.reuse(("ceiling-host", count), lambda: np.empty(count, np.float32), keep=REUSE)
     passes = p.get("passes", 1)
-    run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, n=elements, passes=passes)  # noqa: E731
+    uniforms = {"n": elements, "passes": passes}
+    if cell.variant != "fma":
+        uniforms["set_items"] = set_items(cell)
+    run = lambda: program.dispatch(groups, {0: x.arg, 1: out}, **uniforms)  # noqa: E731
     report = device.kernel_report(program)
     return Launch(
         run=run,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpgpu.backends import occupancy
-from gpgpu.workloads.ceiling import defines, fma_groups, input_strategy, stream_groups, working_set_of
+from gpgpu.workloads.ceiling import defines, fma_groups, input_strategy, set_items, stream_groups, working_set_of
 from gpgpu.workloads.common import require_local_size
 from gpgpu.workloads.spec import Cell, Launch
 
@@ -27,7 +27,8 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
     if cell.variant == "fma":
         groups, count, args = fma_groups(cell), p["n"], (np.uint32(p["n"]),)
     else:
-        groups, args = stream_groups(cell), (np.uint32(p["n"] // p["vector_width"]), np.uint32(p["passes"]))
+        groups = stream_groups(cell)
+        args = (np.uint32(p["n"] // p["vector_width"]), np.uint32(p["passes"]), np.uint32(set_items(cell)))
         count = p["n"] if cell.variant == "copy" else groups * ls
     out = device.reuse(("ceiling-out", count), lambda: device.empty(count, np.float32), keep=REUSE)
     device.fill(out, np.nan, count)

@@ -18,6 +18,7 @@ from gpgpu.workloads.ceiling import (
     fma_groups,
     input_strategy,
     require_vector_width,
+    set_items,
     stream_groups,
     working_set_of,
 )
@@ -60,7 +61,7 @@ def setup(cell: Cell, device, inputs: dict) -> Launch:
         x4, contiguous = device.view(x.arg, wp.vec4), int(p["access"] == "contiguous")
         target = device.view(out, wp.vec4) if cell.variant == "copy" else out
         kernel = kernels.ceiling_copy if cell.variant == "copy" else kernels.ceiling_read
-        args = [x4, target, p["n"] // 4, global_size, p["items_per_thread"], contiguous, p["passes"]]
+        args = [x4, target, p["n"] // 4, set_items(cell), p["items_per_thread"], contiguous, p["passes"]]
     command = device.launch(kernel, global_size, args, block_dim=ls)
     block_dim = device.effective_block_dim(ls)
     return Launch(
