@@ -210,10 +210,22 @@ def test_two_runs_of_the_same_build_are_the_same(two_runs):
     # one cell in 16 at 1.66x with tight samples); more than one such cell is a broken noise model
     slower = [c for c in data["cells"] if c["verdict"] == "slower"]
     assert len(slower) <= 1, slower
-    # the rest (the one tolerated cell left out) is "same" at 90 %: with OpenCL unavailable only 8
-    # cells are compared, and 7 of 8 missed a bar of 0.9 x 8 that counted the tolerated cell too
-    assert found.get("same", 0) >= 0.9 * (compared - len(slower)), found
     assert result.returncode == (1 if slower else 0), result.stderr
+
+
+def test_two_runs_of_the_same_build_confirm_the_same(two_runs):
+    """What a regression gate on a shared machine runs: the first look's moved cells (one run
+    disturbed reads as cells of the other faster: {'faster': 2, 'same': 14} in one CI run) are
+    measured again, and the same build confirms no moved cell and at least 90 % same."""
+    result = gpgpu("compare", f"{two_runs}#1", f"{two_runs}#2", "--fail-on", "slower:5%", "--confirm", "3",
+                   "--json")
+    data = json.loads(result.stdout)
+    found = data["counts"]
+    compared = sum(n for v, n in found.items() if v in ("same", "faster", "slower", "unknown"))
+    moved = [(c["label"], c["verdict"], c["reason"]) for c in data["cells"] if c["verdict"] in ("slower", "faster")]
+    assert not moved, moved
+    assert found.get("same", 0) >= 0.9 * compared, found
+    assert result.returncode == 0, result.stderr
 
 
 def test_a_copy_slowed_threefold_is_slower_and_fails(two_runs):
