@@ -211,11 +211,14 @@ access = ["strided", "contiguous"]
 VEC4_LOOP_END = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));"""
-# The plant: a work-item's loads once again, in a dependent chain. Paired rounds (one process timing
-# A's and B's kernels in turns; both runs are this gpgpu package, B with --kernel-dir) read it
-# 1.22-1.30 x on Debian's PoCL 3.1 here (2026-12-25, Zen 5 VM), strided and contiguous alike, where
-# separate runs of the unchanged code spread up to 2.7 x: in 6 trials of the two tests below (fresh
-# runs each) the plant was confirmed slower in every one at 10 % and the same code never was.
+# The plant: a work-item's loads once again, in a dependent chain, through a volatile pointer (a
+# compiler may not merge them with the loads before: Intel's CPU OpenCL merged a plain repeat of the
+# same loads and the plant vanished). Paired rounds (one process timing A's and B's kernels in
+# turns; both runs are this gpgpu package, B with --kernel-dir) read it 1.22-1.31 x on Debian's PoCL
+# 3.1 here (2026-12-25, Zen 5 VM), strided and contiguous alike, where separate runs of the
+# unchanged code spread up to 2.7 x: in 6 trials of the two tests below (fresh runs each, the plant
+# then without `volatile`, which PoCL did not merge) and one with it, the plant was confirmed slower
+# in every one at 10 % and the same code never was.
 OPENCL_PLANT_REPEATS = 1
 PLANTED = f"""        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }}
@@ -223,7 +226,7 @@ PLANTED = f"""        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     for (int rep = 0; rep < {OPENCL_PLANT_REPEATS}; ++rep) {{
         for (int k = 0; k < ITEMS_PER_THREAD; ++k) {{
             const size_t i = ELEMENT(gid, k, stride);
-            if (i < n4) planted = planted * 1.0001f + LOAD4(i).x;
+            if (i < n4) planted = planted * 1.0001f + ((volatile const __global float4*)x)[i].x;
         }}
     }}
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));
