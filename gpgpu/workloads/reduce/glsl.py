@@ -32,7 +32,9 @@ CAS_LOOP = "atomicCompSwap loop on the float's bits"
 # one partials array. Tried because NVIDIA's GL read a 1 GiB input at 2.24 TB/s and a 512 MiB one
 # at 2.90 (H100, reports/reference/h100-2026-12-25b); two 512 MiB chunks read 2.23 TB/s
 # (h100-2026-12-25c): the total input, not one buffer's size, is what GL is slow at. No gain
-# measured; it changes nothing at or below 512 MiB.
+# measured; it changes nothing at or below 512 MiB. benchmarks/gpu-box/gl_read_size.py on an H200
+# (h200-2026-12-25d): once a process has made 768 MiB of GL buffers, even a 512 MiB read slows
+# from 3.74 to 1.65 TB/s, so no split of one input can help.
 CHUNK_BYTES = 2**29
 
 
