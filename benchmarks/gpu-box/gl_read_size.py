@@ -10,6 +10,7 @@ the grid, and writes one float) with the GL timer over the cases that tell the c
              between them (is it the dispatches overlapping, both in flight over 1 GiB?)
   reread     one 512 MiB buffer read twice, two dispatches (as much data, half the memory)
   allocated  a 1 GiB buffer of which only the first 512 MiB is read (is it the allocation?)
+  again      256 and 512 MiB once more, last (is it a state the large buffers left behind?)
 
     python benchmarks/gpu-box/gl_read_size.py [--dispatches 20] [--out FILE.json]
 
@@ -64,6 +65,9 @@ def cases(scale: int) -> list[dict]:
                     barrier=True))
     out.append(dict(name=f"allocated {s(1024)}, read {s(512)} MiB", sizes=[s(1024)], reads=[(0, 0, s(512))],
                     barrier=False))
+    # the first sizes again, last: a driver state the large buffers left (their memory kept after
+    # release?) slows these too; a slowness of the size itself does not
+    out += [dict(case, name=case["name"] + " again") for case in out[:2]]
     return out
 
 
