@@ -212,8 +212,8 @@ VEC4_LOOP_END = """        if (i < n4) acc = COMBINE(acc, LOAD4(i));
     }
     float value = COMBINE(COMBINE(acc.x, acc.y), COMBINE(acc.z, acc.w));"""
 # The plant: a work-item's loads once again, in a dependent chain, through a volatile pointer (a
-# compiler may not merge them with the loads before: Intel's CPU OpenCL merged a plain repeat of the
-# same loads and the plant vanished). Paired rounds (one process timing A's and B's kernels in
+# compiler may not merge them with the loads before: on Intel's CPU OpenCL a plain repeat of the
+# same loads cost nothing, most likely merged). Paired rounds (one process timing A's and B's kernels in
 # turns; both runs are this gpgpu package, B with --kernel-dir) read it 1.22-1.31 x on Debian's PoCL
 # 3.1 here (2026-12-25, Zen 5 VM), strided and contiguous alike, where separate runs of the
 # unchanged code spread up to 2.7 x: in 6 trials of the two tests below (fresh runs each, the plant
