@@ -171,8 +171,8 @@ def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[
             for variant in ("read", "copy"):
                 n = size // 4 // (2 if variant == "copy" else 1)  # copy's working set is both buffers
                 ipt_here = max(1, min(ipt, n // (width * ls)))  # a few work-groups at least
-                set_items = math.ceil(n // width / ipt_here / ls) * ls
-                replicas = max(1, CURVE_FILL.get(info.kind, 0) // set_items)
+                once = _stream_cell(info, variant, n, 1, ls, ipt_here, access, width)  # the set covered once
+                replicas = max(1, CURVE_FILL.get(info.kind, 0) // set_items(once))
                 passes = min(max(1, CURVE_BYTES // (size * replicas)), exact_passes(ipt_here, width))
                 limit = info.features.get("loop_limit")
                 if limit:  # Mesa's software rasterizers end a shader's loops after this many steps

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import parse_group
 from gpgpu.workloads.gemm import EPILOGUE_FLOPS, parse_tile, parse_work
-from gpgpu.workloads.shared.gemm_tiles import FLOAT, VECTOR_WIDTHS, TilePlan
+from gpgpu.workloads.shared.gemm_tiles import FLOAT, TilePlan, invalid_vector
 from gpgpu.workloads.spec import Cell, Traffic
 
 LARGEST_INDEX = 2**31 - 1  # the kernels index with 32-bit integers
@@ -43,10 +43,7 @@ def invalid_launch(variant: str, params: dict) -> str | None:
     if variant == "simt-tiled":
         return None
     if variant == "dot-blocked":
-        lanes = params["vector"]
-        if lanes not in VECTOR_WIDTHS:
-            return f"vector={lanes}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
-        return None
+        return invalid_vector(params["vector"])
     tm, tn, tk = parse_tile(params["tile"])
     if variant == "blocked-1d":
         items = params["items"]
@@ -61,8 +58,8 @@ def invalid_launch(variant: str, params: dict) -> str | None:
     if variant == "vec4":
         r, c = parse_work(params["block"])
         lanes = params["vector"]
-        if lanes not in VECTOR_WIDTHS:
-            return f"vector={lanes}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
+        if reason := invalid_vector(lanes):
+            return reason
         if c % lanes or tk % 4:
             return (f"vec4 reads whole vectors: C={c} of block={params['block']} must be a multiple of vector={lanes} "
                     f"and TK={tk} of tile={params['tile']} a multiple of 4")

@@ -48,6 +48,13 @@ def parse_block(text: str) -> tuple[int, int]:
     return r, c
 
 
+def invalid_vector(lanes: int) -> str | None:
+    """Why a vector of `lanes` floats does not exist in the kernels' types (None: it does)."""
+    if lanes not in VECTOR_WIDTHS:
+        return f"vector={lanes}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
+    return None
+
+
 def invalid_tiles(tile: str, block: str, vector: int | None) -> str | None:
     """Why a tile / register block / vector combination cannot be built (None: it can): the block
     must divide the tile and leave at least two work-items, vectors must divide its columns and
@@ -59,8 +66,8 @@ def invalid_tiles(tile: str, block: str, vector: int | None) -> str | None:
     if (tm // r) * (tn // c) < 2:
         return f"block={block} leaves tile={tile} a single work-item: nothing is shared"
     if vector is not None:
-        if vector not in VECTOR_WIDTHS:
-            return f"vector={vector}: the vector types have {', '.join(map(str, VECTOR_WIDTHS))} lanes"
+        if reason := invalid_vector(vector):
+            return reason
         if c % vector or tk % 4:
             return (f"vector loads need C={c} of block={block} a multiple of vector={vector} "
                     f"and TK={tk} of tile={tile} a multiple of 4")
