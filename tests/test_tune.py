@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from gpgpu import backends, workloads
-from gpgpu.commands.tune import tie_set
+from gpgpu.commands.tune import settle_ties, tie_set
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import matrix as matrix_mod
-from gpgpu.harness.tune import cache
+from gpgpu.harness.tune import cache, settle
 from gpgpu.harness.tune.budget import parse_budget
 from gpgpu.harness.tune.search import RECIPES, Coding, Outcome, Recipe, search
 from gpgpu.harness.tune.session import MEASURE, TuneSession, TuneSettings, find_device
@@ -92,6 +92,66 @@ def test_noisy_points_stay_in_the_tie_set():
     cells = [synthetic_cell("fast", 1.0, 0.15, 5), synthetic_cell("noisy", 1.2, 0.15, 6),
              synthetic_cell("far", 3.0, 0.01, 7)]
     assert [t.cell["key"] for t in tie_set(cells)] == ["fast", "noisy"]
+
+
+
+# ---- settling the tie set: paired turns against the fastest -----------------------------------
+def test_settling_judges_each_contender_by_its_rounds():
+    found = {
+        "tie": [[1.01, 0.99, 1.02], [1.0, 1.03], [1.02, 1.0]],
+        "slower": [[1.3, 1.28], [1.31, 1.29], [1.27, 1.33]],
+        "split": [[1.2, 1.2], [0.98, 0.99], [1.2, 1.25]],  # one round against: not shown slower
+        "broken": [[1.0], {"error": "does not verify"}],
+    }
+    verdicts = {v.key: v for v in settle.judge("anchor", found, 0.05)}
+    assert verdicts["anchor"].verdict == "fastest"
+    assert verdicts["tie"].verdict == "same" and verdicts["slower"].verdict == "slower"
+    assert verdicts["slower"].ratio == pytest.approx(1.30, abs=0.01)
+    assert verdicts["split"].verdict == "same" and "against" in verdicts["split"].reason
+    assert verdicts["broken"].verdict == "unknown" and "does not verify" in verdicts["broken"].reason
+
+
+def test_a_contender_faster_in_every_round_becomes_the_fastest():
+    found = {"quick": [[0.8, 0.82], [0.79, 0.8], [0.81, 0.8]], "tie": [[0.81, 0.8], [0.8, 0.82], [0.8, 0.79]],
+             "close": [[0.99, 1.0], [0.97, 1.0], [1.0, 0.98]]}
+    order = settle.judge("anchor", found, 0.05)
+    assert order[0].key in ("quick", "tie") and order[0].verdict == "fastest"
+    verdicts = {v.key: v.verdict for v in order}
+    assert verdicts["anchor"] == "slower" and verdicts["close"] == "slower"
+    assert {verdicts["quick"], verdicts["tie"]} == {"fastest", "same"}
+    # a lead within the threshold leaves the first look's fastest where it was
+    assert settle.judge("anchor", {"close": found["close"]}, 0.05)[0].key == "anchor"
+
+
+def null_slow_cell(n: int, delay_ms: int, median_ms: float, seed: int) -> dict:
+    """A first-look cell of the null plugin's slow fixture with samples spread +-40 %: a first look
+    cannot tell anything from it, the turns can (each launch sleeps delay_ms)."""
+    cell = synthetic_cell(f"n{n}-d{delay_ms}", median_ms, 0.4, seed)
+    samples = np.array(cell["samples"]) * (median_ms * 1e-3 / cell["median_s"])  # the median as given
+    return {**cell, "samples": list(samples), "median_s": median_ms * 1e-3, "workload": "faults", "variant": "slow", "device": "null:cpu",
+            "params": {"n": n, "host_memory": "copy", "delay_ms": delay_ms}}
+
+
+def test_settling_keeps_the_true_ties_and_drops_what_the_turns_call_slower(tmp_path, monkeypatch):
+    for name, value in null_env(tmp_path).items():
+        monkeypatch.setenv(name, value)
+    cells = [null_slow_cell(1000, 5, 5.0, 1), null_slow_cell(1001, 5, 5.2, 2), null_slow_cell(1000, 7, 5.4, 3),
+             null_slow_cell(1000, 12, 5.6, 4)]
+    first_look = tie_set(cells)
+    assert len(first_look) == 4  # the spread hides the 1.4x and 2.4x points
+    kept, line = settle_ties(first_look, 0.05, seed=1, rounds=3, kernel_dir=None)
+    assert [t.cell["key"] for t in kept] == ["n1000-d5", "n1001-d5"], line
+    assert kept[0].verdict == "fastest" and kept[1].verdict == "same" and kept[1].ratio < 1.05
+    assert "2 of them slower" in line
+
+def test_settling_stops_after_a_batch_that_is_all_slower(tmp_path, monkeypatch):
+    for name, value in null_env(tmp_path).items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(settle, "BATCH", 1)
+    cells = [null_slow_cell(1000, 5, 5.0, 1), null_slow_cell(1000, 7, 5.2, 3), null_slow_cell(1000, 12, 5.4, 4)]
+    kept, line = settle_ties(tie_set(cells), 0.05, seed=1, rounds=2, kernel_dir=None)
+    assert [t.cell["key"] for t in kept] == ["n1000-d5"], line
+    assert "1 of the first look's 2 ties timed" in line and "1 further ones left out unsettled" in line
 
 
 # ---- the search, on a synthetic landscape ----------------------------------------------------

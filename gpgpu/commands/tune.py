@@ -2,13 +2,15 @@
 a search over the variant's launch axes (harness/tune: optuna's samplers), every evaluated point a
 cell of a run in the database. The answer is not one winner but the tie set: the fastest point and
 every point `gpgpu compare`'s test cannot tell from it (readout/compare.decide on the two sample
-sets, with the noise floor compare uses). The result is cached per device fingerprint, code hash
-and problem, so `gpgpu run --set AXIS=tuned` launches the tuned shape."""
+sets, with the noise floor compare uses), then settled: the nearest of those ties timed again
+against the fastest in turns, in a few processes (harness/tune/settle.py). The result is cached
+per device fingerprint, code hash and problem, so `gpgpu run --set AXIS=tuned` launches the tuned shape."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TextIO
@@ -16,7 +18,7 @@ from typing import Any, TextIO
 from gpgpu.backends import KERNEL_BACKENDS
 from gpgpu.errors import GpgpuError
 from gpgpu.harness import results, runner
-from gpgpu.harness.tune import cache
+from gpgpu.harness.tune import cache, settle
 from gpgpu.harness.tune.budget import BUDGET_FORM, Budget, parse_budget
 from gpgpu.harness.tune.search import STRATEGIES, Trace, check_strategy, search
 from gpgpu.harness.tune.session import MEASURE, TuneSession, TuneSettings, find_device
@@ -48,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=60.0, help="per-cell timeout in seconds")
     parser.add_argument("--threshold", type=float, default=compare.DEFAULT_THRESHOLD,
                         help="the smallest relative difference the tie test counts (compare's threshold)")
+    parser.add_argument("--settle", type=int, default=settle.DEFAULT_ROUNDS, metavar="ROUNDS",
+                        help="processes that time the nearest ties against the fastest in turns "
+                             f"(default {settle.DEFAULT_ROUNDS}; 0: the first look's tie set as it is)")
     parser.add_argument("--resume", nargs="?", const="latest", default=None, metavar="RUN",
                         help="continue an interrupted tune (its stored settings; --budget may extend it)")
     parser.add_argument("--db", default=None, help=f"results database (default {results.DEFAULT_DB})")
@@ -85,6 +90,38 @@ def tie_set(cells: list[dict[str, Any]], threshold: float = compare.DEFAULT_THRE
     return ties
 
 
+def settle_ties(ties: list[Tie], threshold: float, seed: int, rounds: int,
+                kernel_dir: str | None) -> tuple[list[Tie], str]:
+    """The first look's ties timed again against its fastest in turns (harness/tune/settle.py),
+    nearest first, settle.BATCH at a time, until a whole batch is slower: the tie set without the
+    points the turns call slower, fastest first, and a line saying what was settled."""
+    import sys
+
+    anchor, pending = ties[0], ties[1:]
+    found: dict[str, list] = {}
+    started = time.perf_counter()
+    while pending:
+        batch, pending = pending[:settle.BATCH], pending[settle.BATCH:]
+        found.update(settle.measure([anchor.cell] + [t.cell for t in batch], seed, rounds, kernel_dir=kernel_dir,
+                                    say=lambda line: print(line, file=sys.stderr)))
+        verdicts = {v.key: v.verdict for v in settle.judge(anchor.cell["key"], found, threshold)}
+        if all(verdicts[t.cell["key"]] == "slower" for t in batch):
+            break
+    verdicts = settle.judge(anchor.cell["key"], found, threshold)
+    cells = {t.cell["key"]: t.cell for t in ties}
+    kept = [Tie(cells[v.key], v.ratio if v.ratio is not None else math.nan, v.verdict, v.reason)
+            for v in verdicts if v.verdict != "slower"]
+    slower = [v for v in verdicts if v.verdict == "slower"]
+    line = (f"settled in {time.perf_counter() - started:.0f} s: {len(found)} of the first look's {len(ties) - 1} "
+            f"ties timed against its fastest in turns, {rounds} processes each; {len(slower)} of them slower"
+            + (f" (x{', x'.join(f'{v.ratio:.2f}' for v in slower)})" if slower else ""))
+    if pending:
+        line += f"; {len(pending)} further ones left out unsettled (a whole batch of nearer ones was slower)"
+    if verdicts[0].key != anchor.cell["key"]:
+        line += "; the first look's fastest was not the fastest in turns"
+    return kept, line
+
+
 def main(args, argv: list[str], out: TextIO, on_progress: Callable[[runner.Progress], None] | None = None) -> int:
     db = args.db or str(results.DEFAULT_DB)
     settings, resume_id, device = _settings(args, db)
@@ -107,7 +144,10 @@ def main(args, argv: list[str], out: TextIO, on_progress: Callable[[runner.Progr
         session.finish(status)
     run = results.load(results.RunRef(results.Path(db), session.run_id))
     ties = tie_set(run["cells"], args.threshold)
-    out.write(report(run, settings, trace, ties, session.measured) + "\n")
+    settled = ""
+    if args.settle > 0 and len(ties) > 1:
+        ties, settled = settle_ties(ties, args.threshold, settings.seed, args.settle, args.kernel_dir)
+    out.write(report(run, settings, trace, ties, session.measured, settled) + "\n")
     if ties:
         path = _store(run, settings, device, ties)
         out.write(f"\ncached for {device['slug']} (fingerprint {device['fingerprint']}) in {path}:\n"
@@ -152,7 +192,8 @@ def _store(run: dict[str, Any], settings: TuneSettings, device: dict[str, Any], 
 
     verified = [c for c in run["cells"] if c["status"] == "verified" and c.get("median_s")]
     return cache.store(device["fingerprint"], device["slug"], settings.space, point(ties[0].cell),
-                       [{"point": point(t.cell), "median_s": t.cell["median_s"], "verdict": t.verdict} for t in ties],
+                       [{"point": point(t.cell), "median_s": t.cell["median_s"], "verdict": t.verdict, "ratio": t.ratio}
+                        for t in ties],
                        [{"point": point(c), "median_s": c["median_s"]} for c in verified],
                        f"{run['database']}#{run['id']}")
 
@@ -161,7 +202,8 @@ def _ms(seconds: float | None) -> str:
     return "-" if seconds is None else f"{seconds * 1e3:.4g}"
 
 
-def report(run: dict[str, Any], settings: TuneSettings, trace: Trace, ties: list[Tie], measured: int) -> str:
+def report(run: dict[str, Any], settings: TuneSettings, trace: Trace, ties: list[Tie], measured: int,
+           settled: str = "") -> str:
     space = settings.space
     spec_axes = _axes(run, space.workload)
     counts: dict[str, int] = {}
@@ -183,7 +225,9 @@ def report(run: dict[str, Any], settings: TuneSettings, trace: Trace, ties: list
              f"{t.ratio:.3f}", f"{(t.cell.get('rel_noise') or 0):.1%}", t.verdict, t.reason[:90]]
             for i, t in enumerate(ties)]
     lines.append(f"tie set: {len(ties)} of {counts.get('verified', 0)} verified points that gpgpu compare's test "
-                 "cannot tell from the fastest")
+                 "cannot tell from the fastest" + (", settled by paired turns" if settled else ""))
+    if settled:
+        lines.append(settled)
     lines.append(render(["#", "point", "median ms", "x fastest", "noise", "verdict", "why"], body))
     return "\n".join(lines)
 
