@@ -18,6 +18,7 @@ from gpgpu.harness.measure import MeasureConfig, measure
 from gpgpu.workloads import get
 from gpgpu.workloads.gemm import gamma, gelu, tolerance
 from gpgpu.workloads.gemm import geometry
+from gpgpu.workloads.shared import gemm_tiles
 from gpgpu.workloads.spec import Cell
 
 GEMM = get("gemm")
@@ -335,6 +336,39 @@ def test_valid_combinations_pass_and_device_limits_skip():
         pl.check_launch(1024, [1024, 1024], 16384, "limit")
     with pytest.raises(Skip, match="exceeds"):
         pl.check_launch(128, [1024, 1024], None, "the device's max work-group size")
+
+
+def test_opencl_prefetch_pads_its_slabs_and_counts_the_padding():
+    """gemm.cl's staged prefetch pads each slab k-row by 4 floats (bank spread of its transposing
+    writes); the local memory it needs, checked against the device's, counts the pad."""
+    c = cell("opencl:any", "prefetch", m=64, n=64, depth=64, tile="128x128x16", block="8x8")
+    pl = geometry.plan(c).opencl(gpu=True)
+    assert pl.pad == 4 and pl.defines()["PAD"] == 4 and pl.defines()["STAGED"] == 1
+    assert pl.local_bytes == 4 * 2 * (256 + 8) * 16
+    assert geometry.plan(cell("opencl:any", "vec4", tile="128x128x16", block="8x8")).opencl(gpu=True).pad == 0
+    on_cpu = geometry.plan(c).opencl(gpu=False)
+    assert (on_cpu.staged, on_cpu.pad, on_cpu.local_bytes) == (False, 0, 4 * 2 * 256 * 16)
+
+
+@pytest.mark.parametrize("slug", [s for s in gemm_slugs() if s.startswith("opencl:")] or ["opencl:none"])
+@pytest.mark.parametrize("block", ["8x4", "2x4"])
+def test_opencl_prefetch_staged_as_on_a_gpu_matches_float64(slug, block, monkeypatch):
+    """The GPU form of the prefetch (staged in registers, padded slabs; 8x4 also the float4 reads
+    of QUAD ownership), forced on whatever OpenCL device is here: a kernel that only a GPU runs
+    is still checked on every machine. It carries ceil(rows x TK / work-items) elements a
+    work-item; where that does not divide (tile 24x16x8, block 8x4: 12 work-items, 128 elements of
+    W), the last ones are guarded. At odd sizes, K not a multiple of TK, beside float64."""
+    if slug == "opencl:none":
+        pytest.skip(f"opencl: {backends.availability('opencl') or 'no device'}")
+    as_planned = gemm_tiles.TilePlan.opencl
+    monkeypatch.setattr(gemm_tiles.TilePlan, "opencl", lambda self, gpu: as_planned(self, gpu=True))
+    for m, n, k in ((50, 37, 61), (24, 16, 8)):
+        c = cell(slug, "prefetch", m=m, n=n, depth=k, tile="24x16x8", block=block)
+        inputs, ref = draw(c)
+        launch = GEMM.setup_for(c.variant, c.backend)(c, open_all()[slug], inputs)
+        assert launch.launch_shape["local_bytes"] == 4 * 2 * (24 + 16 + 8) * 8  # the padded slabs
+        got = measure(c, GEMM, open_all()[slug], inputs, ref, QUICK)
+        assert got["status"] == "verified", f"{c.key()}: {got['status']}: {got['reason']}"
 
 
 def test_a_tile_api_block_is_its_thread_count_not_the_tiles_outputs():

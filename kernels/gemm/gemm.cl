@@ -188,6 +188,64 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
         LOAD_SLAB(ws[buf], W, TN, n0, (int)N, k0)                 \
     }
 
+#ifndef PAD
+#define PAD 0  // floats after each k-row of a slab (the staged prefetch: 4, see below)
+#endif
+#ifndef STAGED
+#define STAGED 0
+#endif
+
+#if BUFFERS == 2 && !VEC4 && STAGED
+// prefetch on a GPU (the host sets STAGED there) stages the next slab in registers: each work-item issues its global loads of slab s + 1
+// before multiplying slab s and writes them to local memory after it, so their latency hides
+// behind the multiply (stored straight into local memory, a work-item waited on its loads first).
+// Not on a CPU: PoCL ran the staged 128x128x8 8x8 prefetch 19x slower at 1024^3 than the direct one.
+// A slab's k-rows are PAD = 4 floats longer: the transposing write puts consecutive work-items
+// TM + 4 floats apart, 4 banks, instead of TM (a multiple of 32: every one in the same bank).
+#define STAGE_X ((TM * TK + ITEMS - 1) / ITEMS)  // slab elements a work-item carries
+#define STAGE_W ((TN * TK + ITEMS - 1) / ITEMS)
+#ifdef X_AT
+#define X_ELEM(g, gk) X_AT(g, gk)
+#else
+#define X_ELEM(g, gk) LOAD1(X, (g) * K + (gk))
+#endif
+#define W_ELEM(g, gk) LOAD1(W, (g) * K + (gk))
+#define FETCH_SLAB(regs, ELEMENT, ROWS, row0, ROW_END, k0, PER)                                  \
+    _Pragma("unroll") for (int j = 0; j < (PER); ++j) {                                          \
+        const int i = lid + j * ITEMS, row = i / TK, col = i % TK;                               \
+        const int g = (row0) + row, gk = (k0) + col;                                             \
+        regs[j] = (i < (ROWS) * TK && g < (ROW_END) && gk < (int)K) ? ELEMENT(g, gk) : 0.0f;     \
+    }
+#define PUT_SLAB(slab, regs, ROWS, PER)                                                          \
+    _Pragma("unroll") for (int j = 0; j < (PER); ++j) {                                          \
+        const int i = lid + j * ITEMS;                                                           \
+        if (i < (ROWS) * TK) slab[i % TK][i / TK] = regs[j];                                     \
+    }
+#define FETCH(k0)                                                                                \
+    {                                                                                            \
+        FETCH_SLAB(xr, X_ELEM, TM, m0, (int)M, k0, STAGE_X)                                      \
+        FETCH_SLAB(wr, W_ELEM, TN, n0, (int)N, k0, STAGE_W)                                      \
+    }
+#define PUT(buf)                                                                                 \
+    {                                                                                            \
+        PUT_SLAB(xs[buf], xr, TM, STAGE_X)                                                       \
+        PUT_SLAB(ws[buf], wr, TN, STAGE_W)                                                       \
+    }
+#endif
+
+// QUAD (the staged prefetch with R and C multiples of 4): a work-item owns its rows and columns
+// in runs of 4, rows m0 + 4 ty + j + 4 GY q and columns n0 + 4 tx + j + 4 GX q (j < 4), so each k
+// reads them from the slabs as float4s: neighbouring work-items read neighbouring 16 bytes, no two
+// in one bank, a quarter of the loads of one float each (the other layout reads W a float at a
+// time, GX apart, which on NVIDIA made the multiply wait on local memory).
+#if BUFFERS == 2 && !VEC4 && STAGED && WR % 4 == 0 && WC % 4 == 0
+#define QUAD 1
+#else
+#define QUAD 0
+#endif
+#define ROW_OF(r) (QUAD ? 4 * ty + (r) % 4 + 4 * GY * ((r) / 4) : ty * WR + (r))  // within the tile
+#define COL_OF(c) (QUAD ? 4 * tx + (c) % 4 + 4 * GX * ((c) / 4) : tx + (c) * GX)
+
 // One slab's multiply-adds: WR values of X and WC of W per k feed WR x WC accumulators
 // (VEC4: the WC columns as WC / VW vectors of VW lanes).
 #if VEC4
@@ -199,6 +257,20 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
         _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) w[q] = VLOAD(0, &ws[buf][kk][tx * WC + VW * q]); \
         _Pragma("unroll") for (int r = 0; r < WR; ++r)                                           \
             _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) acc[r][q] += a[r] * w[q];        \
+    }
+#elif QUAD
+#define QUAD_LOAD(dst, slab_row, first, STRIDE, COUNT)                                           \
+    _Pragma("unroll") for (int q = 0; q < (COUNT) / 4; ++q) {                                    \
+        const float4 v = ((__local const float4*)(slab_row))[(first) + q * (STRIDE)];            \
+        dst[4 * q] = v.x; dst[4 * q + 1] = v.y; dst[4 * q + 2] = v.z; dst[4 * q + 3] = v.w;      \
+    }
+#define MULTIPLY(buf)                                                           \
+    for (int kk = 0; kk < TK; ++kk) {                                           \
+        float a[WR], w[WC];                                                     \
+        QUAD_LOAD(a, xs[buf][kk], ty, GY, WR)                                   \
+        QUAD_LOAD(w, ws[buf][kk], tx, GX, WC)                                   \
+        _Pragma("unroll") for (int r = 0; r < WR; ++r)                                           \
+            _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] += a[r] * w[c];             \
     }
 #else
 #define MULTIPLY(buf)                                                           \
@@ -217,8 +289,9 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
 __kernel __attribute__((reqd_work_group_size(GX, GY, 1)))
 void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
                 const uint M, const uint N, const uint K) {
-    __local float xs[BUFFERS][TK][TM];
-    __local float ws[BUFFERS][TK][TN];
+    // 16-byte aligned: QUAD reads the slabs' k-rows (TM + PAD, TN + PAD floats: multiples of 4) as float4s
+    __local float xs[BUFFERS][TK][TM + PAD] __attribute__((aligned(16)));
+    __local float ws[BUFFERS][TK][TN + PAD] __attribute__((aligned(16)));
     const int tx = get_local_id(0), ty = get_local_id(1);
     const int lid = ty * GX + tx;
     const int m0 = get_group_id(1) * TM, n0 = get_group_id(0) * TN;
@@ -233,9 +306,25 @@ void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const f
         _Pragma("unroll") for (int c = 0; c < WC; ++c) acc[r][c] = 0.0f;
 #endif
 
-#if BUFFERS == 2
-    // prefetch: slab s + 1 goes into the other buffer while slab s is multiplied; the barrier
-    // that ends step s also guarantees nobody still reads the buffer step s + 1 overwrites.
+#if BUFFERS == 2 && !VEC4 && STAGED
+    // prefetch: slab s + 1 is in flight to registers while slab s is multiplied, then written to
+    // the other buffer; the barrier that ends step s - 1 guarantees nobody still reads that buffer,
+    // the one that ends step s that all of it is written before step s + 1 reads it.
+    float xr[STAGE_X], wr[STAGE_W];
+    FETCH(0)
+    PUT(0)
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int s = 0; s < slabs; ++s) {
+        const int cur = s & 1;
+        if (s + 1 < slabs) FETCH((s + 1) * TK)
+        MULTIPLY(cur)
+        if (s + 1 < slabs) PUT(cur ^ 1)
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+#elif BUFFERS == 2
+    // double-buffered, loads straight into local memory (a CPU's prefetch): slab s + 1 goes into the other buffer while slab s is
+    // multiplied; the barrier that ends step s also guarantees nobody still reads the buffer step
+    // s + 1 overwrites.
     LOAD(0, 0)
     barrier(CLK_LOCAL_MEM_FENCE);
     for (int s = 0; s < slabs; ++s) {
@@ -254,7 +343,7 @@ void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const f
 #endif
 
     _Pragma("unroll") for (int r = 0; r < WR; ++r) {
-        const int m = m0 + ty * WR + r;
+        const int m = m0 + ROW_OF(r);
         if (m >= (int)M) break;
 #if VEC4
         _Pragma("unroll") for (int q = 0; q < WC / VW; ++q) {
@@ -266,7 +355,7 @@ void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const f
         }
 #else
         _Pragma("unroll") for (int c = 0; c < WC; ++c) {
-            const int n = n0 + tx + c * GX;
+            const int n = n0 + COL_OF(c);
             if (n < (int)N) STORE(m, n, acc[r][c])
         }
 #endif

@@ -21,7 +21,7 @@ class Layer:
 
     def __init__(self, cell: Cell, device, inputs: dict):
         info = device.info
-        self.device, self.pl = device, plan(cell)
+        self.device, self.pl = device, plan(cell).opencl(gpu=device.info.kind == "gpu")
         pl = self.pl
         pl.check_launch(info.max_work_group_size, info.max_work_item_sizes, info.local_mem_bytes,
                      "the device's max work-group size")

@@ -19,7 +19,7 @@ vectors of `lanes`."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from gpgpu.errors import Skip
 from gpgpu.workloads.common import require_local_size
@@ -90,6 +90,8 @@ class TilePlan:
     fused: bool = True  # bias and activation in the store (False: gemm_epilogue's second pass)
     storage: str = "fp32"  # how X and W are stored (fp16: halves, converted on load; slabs stay float)
     dot: bool = False  # dot-blocked: R x C dot products per work-item, rows read along k as vectors
+    staged: bool = False  # gemm.cl's prefetch stages the next slab in registers (GPUs: see opencl())
+    pad: int = 0  # floats after each k-row of a local slab (the staged prefetch's)
 
     @property
     def kernel(self) -> str:
@@ -133,7 +135,17 @@ class TilePlan:
 
     @property
     def local_bytes(self) -> int:
-        return FLOAT * self.buffers * (self.tm + self.tn) * self.tk
+        return FLOAT * self.buffers * (self.tm + self.tn + 2 * self.pad) * self.tk
+
+    def opencl(self, gpu: bool) -> "TilePlan":
+        """The plan as gemm.cl runs it on this kind of device. On a GPU its prefetch (two scalar
+        slabs) stages the next slab in registers and pads each slab k-row by 4 floats, so the
+        transposing writes of consecutive work-items fall 4 banks apart instead of into one: on
+        the H200 at 4096^3, 4.79 ms where loads straight into local memory took 5.83. On a CPU
+        the direct loads stay: PoCL ran the staged form up to 19x slower."""
+        if gpu and self.buffers == 2 and not self.vec4:
+            return replace(self, staged=True, pad=4)
+        return self
 
     def shape(self) -> dict:
         return {"tile": f"{self.tm}x{self.tn}x{self.tk}", "block": f"{self.r}x{self.c}", "vector": self.lanes,
@@ -145,7 +157,8 @@ class TilePlan:
         return {"KERNEL_NAIVE": int(self.kernel == "naive"), "KERNEL_DOT": int(self.dot),
                 "TM": self.tm, "TN": self.tn, "TK": max(self.tk, 1),
                 "WR": self.r, "WC": self.c, "GX": self.gx, "GY": self.gy, "VEC4": int(self.vec4),
-                "VW": max(self.lanes, 1), "BUFFERS": self.buffers, "FUSED": int(self.fused),
+                "VW": max(self.lanes, 1), "BUFFERS": self.buffers, "STAGED": int(self.staged), "PAD": self.pad,
+                "FUSED": int(self.fused),
                 "HALF_STORAGE": int(self.half), "ACTIVATION": ACTIVATION_CODES[self.activation],
                 "GELU_C": float_literal(GELU_C, suffix), "GELU_CUBIC": float_literal(GELU_CUBIC, suffix)}
 
