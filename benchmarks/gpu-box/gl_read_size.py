@@ -12,7 +12,10 @@ the grid, and writes one float) with the GL timer over the cases that tell the c
   allocated  a 1 GiB buffer of which only the first 512 MiB is read (is it the allocation?)
   again      256 and 512 MiB once more, last (is it a state the large buffers left behind?)
 
-    python benchmarks/gpu-box/gl_read_size.py [--dispatches 20] [--out FILE.json]
+    python benchmarks/gpu-box/gl_read_size.py [--dispatches 20] [--out FILE.json] [--only NAME]
+
+--only runs the one case of that name in this process (run.sh's `gl-read-fresh` step runs each
+single-buffer size so, a fresh process each: is 1 GiB slow on its own, or only after others?).
 
 Runs on any GL 4.3 device (llvmpipe too, at a 16th of the sizes, where the figures only show the
 script works); prints a table and writes the per-dispatch times as JSON.
@@ -106,6 +109,7 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dispatches", type=int, default=20, help="timed repeats per case (default 20)")
     parser.add_argument("--out", help="write the per-repeat times here as JSON")
+    parser.add_argument("--only", help="run only the case of this name (as the table prints it)")
     args = parser.parse_args(argv)
     reason = glsl.availability()
     if reason:
@@ -116,7 +120,12 @@ def main(argv: list[str]) -> int:
     scale = 1 if device.info.kind == "gpu" else 16
     with device.ctx:
         shader = device.ctx.compute_shader(SHADER)
-        results = [run_case(device, shader, case, args.dispatches) for case in cases(scale)]
+        chosen = [case for case in cases(scale) if args.only in (None, case["name"])]
+        if not chosen:
+            print(f"gl_read_size: no case named {args.only!r}; the cases: "
+                  f"{', '.join(c['name'] for c in cases(scale))}", file=sys.stderr)
+            return 2
+        results = [run_case(device, shader, case, args.dispatches) for case in chosen]
     print(f"{device.info.slug}: a vec4 read shader ({ITEMS} vec4s per invocation, grid-strided), "
           f"{args.dispatches} repeats per case, timer {device.info.timer}")
     print(f"{'case':36} {'TB/s (median, 2nd half)':>24} verified")

@@ -78,6 +78,13 @@ for step in "${steps[@]}"; do
       timeout -s INT -k 10 "$left" python3 benchmarks/gpu-box/gl_read_size.py --out "$out/gl-read-size.json" \
         > "$out/gl-read-size.txt" 2>&1
       echo "gpu-box: gl-read-size exit $?"; cat "$out/gl-read-size.txt" ;;
+    gl-read-fresh)  # each single-buffer size of gl-read-size in a process of its own, largest first
+      echo "gpu-box: gl-read-fresh (${left} s left)"
+      for mib in 1024 768 512 256; do
+        timeout -s INT -k 10 "$(remaining)" python3 benchmarks/gpu-box/gl_read_size.py --only "total $mib MiB" \
+          --out "$out/gl-read-fresh-$mib.json" >> "$out/gl-read-fresh.txt" 2>&1
+      done
+      echo "gpu-box: gl-read-fresh exit $?"; cat "$out/gl-read-fresh.txt" ;;
     verify|verify:*)
       only=(); name=verify
       if [ "$step" != verify ]; then only=(--backend "${step#verify:}"); name=verify-${step#verify:}; fi
