@@ -10,7 +10,9 @@ Ownership: work-group (gx_id, gy_id) computes out[m0 : m0 + TM, n0 : n0 + TN] wi
 n0 = gx_id TN; its work-items form a GX x GY grid (GX = TN / C along n, GY = TM / R along m), each
 owning an R x C register block: rows m0 + ty R + r and columns n0 + tx + c GX, so neighbouring
 work-items are on neighbouring columns, which a GPU's coalescing and PoCL's vectorisation across
-work-items both want. vec4 instead owns C contiguous columns, held as vectors of `lanes`. naive:
+work-items both want. vec4 instead owns C contiguous columns, held as vectors of `lanes`. gemm.cl's
+prefetch on a GPU (TilePlan.opencl), R and C multiples of 4, owns them in runs of 4 (QUAD): rows
+m0 + 4 ty + j + 4 GY q, columns n0 + 4 tx + j + 4 GX q, j < 4, read from the slabs as float4s. naive:
 one output per work-item, a TN x TM work-group, nothing staged (tk = 0). dot (gemm's dot-blocked):
 nothing staged either (tk = 0); work-item (x, y) of the whole grid owns rows y R + r and the C
 contiguous columns x C + c, each output a dot product whose rows of X and W it reads along k as
