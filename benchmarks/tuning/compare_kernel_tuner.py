@@ -11,7 +11,11 @@ written from the same cells). So both see the same times, and timing noise canno
 them: this measures search efficiency on a recorded landscape, not tuning on a live device.
 
 Per strategy and seed: the evaluations until the first point within --tolerance of the
-exhaustive optimum, and the seconds that cost, counted alike for both tools as the stored wall
+exhaustive optimum, and the seconds that cost. "Within" is judged by the landscape's settled
+ratios (settle_landscape.py: every point timed against the fastest in turns, in separate
+processes) where results/settled.json settled that run, else (or with --truth medians) by the
+recorded medians, which on a shared machine count noise; the searches see the recorded medians
+either way. Seconds are counted alike for both tools as the stored wall
 time of every point evaluated until then (setup, build, verification, timing) plus the tool's own
 time (optuna's ask/tell, measured; Kernel Tuner's whole call, shared out evenly over its
 evaluations). The table gives the median over --repeats seeds; a seed that never got there within
@@ -85,9 +89,22 @@ class Landscape:
     space: SearchSpace
     points: dict[tuple, dict[str, Any]]  # point key -> its verified cell
     sweep_s: float  # the exhaustive run's wall time over every point, skipped ones included
+    settled: dict[tuple, float] | None = None  # point key -> its ratio to the fastest in turns
+    settled_points: list[dict[str, Any]] | None = None  # settle_landscape.py's points, fastest first
 
     def optimum(self) -> dict[str, Any]:
         return min(self.points.values(), key=lambda c: c["median_s"])
+
+    def reached(self, key: tuple, tolerance: float) -> bool:
+        """Whether the point is within `tolerance` of the optimum: by its settled ratio where the
+        landscape is settled (settle_landscape.py), else by its recorded median."""
+        if self.settled is not None:
+            ratio = self.settled.get(key)
+            return ratio is not None and ratio <= 1 + tolerance
+        return self.points[key]["median_s"] <= self.optimum()["median_s"] * (1 + tolerance)
+
+    def near(self, tolerance: float) -> int:
+        return sum(self.reached(key, tolerance) for key in self.points)
 
 
 @dataclass(frozen=True)
@@ -99,6 +116,20 @@ class LandscapeSpace(SearchSpace):
 
     def invalid(self, point):
         return None if point_key(point) in self.verified else "not verified in the exhaustive sweep"
+
+
+def load_settled(path: Path, land: Landscape) -> Landscape:
+    """The landscape with its settled ratios (settle_landscape.py's file) where that file settled
+    this very run; else as recorded."""
+    try:
+        entry = json.loads(path.read_text()).get(f"{land.study.workload}/{land.study.variant}")
+    except (OSError, ValueError):
+        return land
+    if not entry or entry.get("run") != land.run["id"]:
+        return land
+    land.settled = {point_key(p["point"]): p["ratio"] for p in entry["points"]}
+    land.settled_points = entry["points"]
+    return land
 
 
 def load_landscape(db: Path, study: Study) -> Landscape:
@@ -132,7 +163,7 @@ def replay_ours(land: Landscape, strategy: str | Recipe, seed: int, tolerance: f
         return Outcome("verified", cell["median_s"], float(cell["detail"].get("wall_s") or 0.0))
 
     trace = search(land.space, strategy, Budget(evaluations=len(land.points)), seed, evaluate)
-    hit = trace.first_within(land.optimum()["median_s"], tolerance)
+    hit = next((s for s in trace.steps if s.outcome.ok and land.reached(point_key(s.point), tolerance)), None)
     return {"evaluations": hit.evaluations if hit else None, "seconds": hit.elapsed_s if hit else None,
             "total_evaluations": len(trace.steps), "tool_s": trace.sampler_s}
 
@@ -187,12 +218,13 @@ def replay_kernel_tuner(land: Landscape, strategy: str, seed: int, tolerance: fl
         key = ",".join(str(r[n]) for n in names)
         if key in by_key and key not in order and "__error__" not in r:
             order.append(key)
-    optimum_ms = 1e3 * land.optimum()["median_s"]
+    point_of = {",".join(str(v) for v in land.study.defines(c["params"]).values()): key
+                for key, c in land.points.items()}
     spent = 0.0
     per_eval_tool = tool_s / max(len(order), 1)
     for i, key in enumerate(order, 1):
         spent += by_key[key]["benchmark_time"] / 1e3 + per_eval_tool
-        if by_key[key]["time"] <= optimum_ms * (1 + tolerance):
+        if land.reached(point_of[key], tolerance):
             return {"evaluations": i, "seconds": spent, "total_evaluations": len(order), "tool_s": tool_s}
     return {"evaluations": None, "seconds": None, "total_evaluations": len(order), "tool_s": tool_s}
 
@@ -210,18 +242,29 @@ def study_tables(land: Landscape, rows: list[list], ties, robust: int = 0) -> st
     best = land.optimum()
     names = list(land.space.axes)
     near = sum(c["median_s"] <= best["median_s"] * 1.05 for c in land.points.values())
+    settled = (f" Settled in turns (settle_landscape.py): {land.near(0.05)} of {len(land.points)} within 5 % of "
+               "the fastest; \"reached\" below is judged by these ratios, the searches seeing the recorded "
+               "medians.") if land.settled is not None else ""
     head = (f"### {land.study.workload}/{land.study.variant} on {land.space.device} at "
             f"{format_state(spec_axes, land.space.fixed)}\n\n"
             f"Exhaustive sweep (run {land.run['id']}): {land.space.size()} points, {len(land.points)} verified, "
             f"{land.sweep_s:.1f} s of wall time. Optimum: "
             f"{format_state(spec_axes, {n: best['params'][n] for n in names})} at {best['median_s'] * 1e3:.4g} ms; "
-            f"points within 5 % of it: {near} of {len(land.points)}.\n")
+            f"points within 5 % of it: {near} of {len(land.points)}.{settled}\n")
     table = _markdown(["tool", "strategy", "evaluations to 5 % (median)", "% of exhaustive", "seconds to 5 % (median)",
                        "reached", f"% of exhaustive, median over {robust} seeds" if robust else "-"], rows)
+    if land.settled_points is not None:
+        kept = [p for p in land.settled_points if p["verdict"] in ("fastest", "same")]
+        tie_rows = [[i + 1, format_state(spec_axes, p["point"]), f"{p['median_s'] * 1e3:.4g}", f"{p['ratio']:.3f}",
+                     p["verdict"], p["reason"]] for i, p in enumerate(kept)]
+        ties_md = _markdown(["#", "point", "recorded median ms", "x fastest in turns", "verdict", "rounds"], tie_rows)
+        ties = (f"Tie set, settled by paired turns (settle_landscape.py; {len(kept)} of {len(land.points)} points, "
+                "the others slower in every round)")
+        return f"{head}\n{table}\n\n{ties}:\n\n{ties_md}\n"
     tie_rows = [[i + 1, format_state(spec_axes, {n: t.cell["params"][n] for n in names}),
                  f"{t.cell['median_s'] * 1e3:.4g}", f"{t.ratio:.3f}", t.verdict] for i, t in enumerate(ties)]
     ties_md = _markdown(["#", "point", "median ms", "x fastest", "verdict"], tie_rows)
-    ties = "Tie set of the exhaustive run (gpgpu compare's test against the fastest)"
+    ties = "Tie set of the exhaustive run (gpgpu compare's test against the fastest, first look)"
     return f"{head}\n{table}\n\n{ties}:\n\n{ties_md}\n"
 
 
@@ -268,6 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="writes OUT.md and OUT.json")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--tolerance", type=float, default=0.05)
+    parser.add_argument("--truth", choices=("settled", "medians"), default="settled",
+                        help="judge 'within tolerance' by the settled ratios where --settled holds the run "
+                             "(default), or by the recorded medians")
+    parser.add_argument("--settled", default=str(DEFAULT_DB.parent / "settled.json"))
     parser.add_argument("--robust", type=int, default=30,
                         help="also replay gpgpu tune's strategies over this many seeds (a column of its own)")
     args = parser.parse_args(argv)
@@ -275,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="kt-cache-") as tmp:
         for study in STUDIES:
             land = load_landscape(Path(args.db), study)
+            if args.truth == "settled":
+                land = load_settled(Path(args.settled), land)
             rows, every = run_study(land, args.repeats, args.tolerance, Path(tmp), args.robust)
             sections.append(study_tables(land, rows, tie_set(land.run["cells"]), args.robust))
             dump[f"{study.workload}/{study.variant}"] = {"run": land.run["id"], "points": len(land.points),

@@ -6,7 +6,8 @@
 Each configuration is a Recipe of harness/tune/search.py (an optuna sampler, its settings, how a
 work-group shape looks to it), replayed through the same search loop and counted as
 compare_kernel_tuner.py counts: evaluations until the first point within 5 % of the exhaustive
-optimum, a seed that never got there counting as the space's size. Both the median over the first
+optimum (by the settled ratios where results/settled.json settled the run, as there), a seed
+that never got there counting as the space's size. Both the median over the first
 10 seeds and over --seeds are given, as a share of the landscape's points. --runs picks which
 exhaustive run is each study's landscape (default: the latest, as compare_kernel_tuner.py takes).
 
@@ -101,10 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=30)
     parser.add_argument("--tolerance", type=float, default=0.05)
     parser.add_argument("--out", default=None, help="writes OUT.md and OUT.json")
+    parser.add_argument("--truth", choices=("settled", "medians"), default="settled",
+                        help="judge 'within tolerance' as compare_kernel_tuner.py does")
+    parser.add_argument("--settled", default=str(ckt.DEFAULT_DB.parent / "settled.json"))
     parser.add_argument("--synthetic", action="store_true", help="the bowl on blur's points instead (see above)")
     args = parser.parse_args(argv)
     runs = dict(item.split("=") for item in args.runs.split(",") if item)
     lands = [load(Path(args.db), s, int(runs[s.workload]) if s.workload in runs else None) for s in ckt.STUDIES]
+    if args.truth == "settled":
+        lands = [ckt.load_settled(Path(args.settled), land) for land in lands]
     if args.synthetic:
         return synthetic_table(lands[0], args)
     head = ["configuration"] + [f"{land.study.workload} run {land.run['id']}, {n} seeds"
