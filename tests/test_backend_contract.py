@@ -206,3 +206,28 @@ def test_two_gl_devices_in_one_process_keep_to_their_own_context():
     finally:
         first.close()
         second.close()
+
+
+def test_an_opencl_kernel_built_for_its_group_size_may_launch_at_it():
+    """NVIDIA reported CL_KERNEL_WORK_GROUP_SIZE 256 for kernels built with
+    reqd_work_group_size(512, 1, 1) and 32 registers: the declared size is the kernel's limit
+    then, the reported one is kept beside it; without the attribute the reported one rules."""
+    import types
+
+    from gpgpu.backends import opencl
+
+    info = types.SimpleNamespace(WORK_GROUP_SIZE="wg", COMPILE_WORK_GROUP_SIZE="compile",
+                                 PREFERRED_WORK_GROUP_SIZE_MULTIPLE="multiple", LOCAL_MEM_SIZE="local",
+                                 PRIVATE_MEM_SIZE="private")
+
+    def device_with(values):
+        kernel = types.SimpleNamespace(get_work_group_info=lambda param, dev: values[param])
+        built = types.SimpleNamespace(kernel=lambda name: kernel, registers={"k": 32})
+        fake = types.SimpleNamespace(cl=types.SimpleNamespace(kernel_work_group_info=info), dev=None)
+        return opencl.OpenCLDevice.kernel_report(fake, built, "k")
+
+    common = {"wg": 256, "multiple": 32, "local": 0, "private": 0}
+    declared = device_with({**common, "compile": [512, 1, 1]})
+    assert declared["max_work_group_size"] == 512 and declared["reported_work_group_size"] == 256
+    assert device_with({**common, "compile": [0, 0, 0]})["max_work_group_size"] == 256
+    assert device_with({**common, "wg": 1024, "compile": [16, 16, 1]})["max_work_group_size"] == 1024

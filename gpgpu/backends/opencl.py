@@ -4,6 +4,7 @@ kernel builds cached on disk with their parsed build report, host-memory strateg
 from __future__ import annotations
 
 import json
+import math
 import re
 import warnings
 from dataclasses import dataclass, field
@@ -301,9 +302,16 @@ class OpenCLDevice(Device):
         """What OpenCL reports about one compiled kernel on this device (occupancy inputs)."""
         info = self.cl.kernel_work_group_info
         k = built.kernel(name)
+        reported = k.get_work_group_info(info.WORK_GROUP_SIZE, self.dev)
+        declared = math.prod(k.get_work_group_info(info.COMPILE_WORK_GROUP_SIZE, self.dev))
         report = {
             "kernel": name,
-            "max_work_group_size": k.get_work_group_info(info.WORK_GROUP_SIZE, self.dev),
+            # A kernel built with reqd_work_group_size is launched at that size: NVIDIA's driver
+            # reports 256 for nbody's tiled kernel built for 512 work-items with 32 registers,
+            # which would skip every 512-wide cell. A driver that then refuses the launch fails
+            # the cell with its error, visibly. (0 declared: the attribute is absent.)
+            "max_work_group_size": max(reported, declared),
+            "reported_work_group_size": reported,
             "preferred_multiple": k.get_work_group_info(info.PREFERRED_WORK_GROUP_SIZE_MULTIPLE, self.dev),
             "local_mem_bytes": k.get_work_group_info(info.LOCAL_MEM_SIZE, self.dev),
             "private_mem_bytes": k.get_work_group_info(info.PRIVATE_MEM_SIZE, self.dev),
