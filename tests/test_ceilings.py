@@ -214,6 +214,26 @@ def test_a_gpus_small_sets_are_read_by_enough_work_groups_to_fill_it():
     assert {c.p.get("replicas", 1) for c in ceiling.cells_for(cpu) if c.variant != "fma"} == {1}
 
 
+def test_a_gpus_fixed_ceilings_stream_a_gibibyte_a_launch_and_a_cpus_one_pass():
+    """One pass over the H200's 256 MiB set read 3.95 TB/s where the reduce read 4.33 over 1 GiB in
+    one launch: a GPU's fixed read and copy make passes over their set until a launch streams
+    FIXED_STREAM bytes, partials still exact; a CPU's (the clpeak comparison) keep one pass."""
+    from gpgpu.backends.base import DeviceInfo
+
+    gpu = DeviceInfo(slug="opencl:nvidia:h200", backend="opencl", name="H200", vendor="NVIDIA", kind="gpu",
+                     llc_bytes=50 * 2**20, max_alloc_bytes=2**34, global_mem_bytes=140 * 2**30)
+    fixed = [c for c in ceiling.cells_for(gpu) if c.variant in ("read", "copy") and ceiling.working_set_of(c) == 2**28]
+    assert len(fixed) == 2 * len(ceiling.SHAPES["gpu"])
+    for cell in fixed:
+        assert ceiling.WORKLOAD.traffic(cell).bytes_read >= 2**30 // (2 if cell.variant == "copy" else 1), cell.key()
+        assert cell.p["items_per_thread"] * cell.p["vector_width"] * cell.p["passes"] <= 2**22
+    cpu = DeviceInfo(slug=SLUG, backend="opencl", name="d", vendor="v", kind="cpu", llc_bytes=2**22,
+                     max_alloc_bytes=2**34)
+    nbytes, _ = ceiling.working_set_bytes(cpu)
+    assert {c.p["passes"] for c in ceiling.cells_for(cpu)
+            if c.variant in ("read", "copy") and ceiling.working_set_of(c) == nbytes} == {1}
+
+
 @pytest.mark.parametrize("slug", [s for s in open_all() if s.split(":")[0] in ("opencl", "glsl", "warp")])
 def test_replicas_read_and_copy_the_whole_set_each(slug):
     """replicas = 3 of a 64 KiB set: the read's partials sum to three times the set (exact

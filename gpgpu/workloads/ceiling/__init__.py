@@ -46,6 +46,9 @@ CURVE_WIDTHS = {"opencl": 16}  # the curve's vector width where an API has float
 CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3, L3, DRAM
 CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
 CURVE_FILL = {"gpu": 2**18}  # work-items a GPU curve launch holds at least (replicas of a small set)
+# Bytes a GPU's fixed read or copy launch streams at least (passes over its set): one pass over the
+# H200's 256 MiB set read 3.95 TB/s, where the vec4 reduce read 4.33 over 1 GiB in one launch
+FIXED_STREAM = {"gpu": 2**30}
 # FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
 FMA_SHAPES = {"gpu": [(256, 8, 1), (256, 16, 1), (128, 8, 4)], "cpu": [(64, 16, 16), (256, 8, 16), (64, 16, 4)]}
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**14}  # a few ms a launch: long enough to outlast scheduling noise
@@ -162,9 +165,10 @@ def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[
     cells = []
     fixed_shapes = SHAPES[info.kind] if largest_working_set is None or largest_working_set >= nbytes else []
     for ls, ipt, access, width in fixed_shapes:
+        passes = min(max(1, FIXED_STREAM.get(info.kind, 0) // nbytes), exact_passes(ipt, width))
         for variant in ("read", "copy"):  # copy's working set is its two buffers
             n = nbytes // 4 // (2 if variant == "copy" else 1)
-            cells.append(_stream_cell(info, variant, n, 1, ls, ipt, access, width))
+            cells.append(_stream_cell(info, variant, n, passes, ls, ipt, access, width))
     for size in (s for s in CURVE_SIZES if s < nbytes):
         for ls, ipt, access, width in CURVE_SHAPES[info.kind]:
             width = min(width, CURVE_WIDTHS.get(info.backend, 4))
