@@ -215,23 +215,42 @@ def test_a_gpus_small_sets_are_read_by_enough_work_groups_to_fill_it():
 
 
 def test_a_gpus_fixed_ceilings_stream_a_gibibyte_a_launch_and_a_cpus_one_pass():
-    """One pass over the H200's 256 MiB set read 3.95 TB/s where the reduce read 4.33 over 1 GiB in
-    one launch: a GPU's fixed read and copy make passes over their set until a launch streams
-    FIXED_STREAM bytes, partials still exact; a CPU's (the clpeak comparison) keep one pass."""
+    """One launch over the H200's 256 MiB set read 3.95 TB/s where the reduce read 4.33 over 1 GiB:
+    a GPU's fixed set is at least 1 GiB, read in one pass (passes over a smaller set read 12 TB/s,
+    the caches serving each work-item's re-reads); a CPU's keeps its 256 MiB floor, one pass."""
     from gpgpu.backends.base import DeviceInfo
 
     gpu = DeviceInfo(slug="opencl:nvidia:h200", backend="opencl", name="H200", vendor="NVIDIA", kind="gpu",
                      llc_bytes=50 * 2**20, max_alloc_bytes=2**34, global_mem_bytes=140 * 2**30)
-    fixed = [c for c in ceiling.cells_for(gpu) if c.variant in ("read", "copy") and ceiling.working_set_of(c) == 2**28]
+    assert ceiling.working_set_bytes(gpu) == (2**30, "1024 MiB floor")
+    fixed = [c for c in ceiling.cells_for(gpu) if c.variant in ("read", "copy") and ceiling.working_set_of(c) == 2**30]
     assert len(fixed) == 2 * len(ceiling.SHAPES["gpu"])
     for cell in fixed:
         assert ceiling.WORKLOAD.traffic(cell).bytes_read >= 2**30 // (2 if cell.variant == "copy" else 1), cell.key()
-        assert cell.p["items_per_thread"] * cell.p["vector_width"] * cell.p["passes"] <= 2**22
+        assert cell.p["passes"] == 1
     cpu = DeviceInfo(slug=SLUG, backend="opencl", name="d", vendor="v", kind="cpu", llc_bytes=2**22,
                      max_alloc_bytes=2**34)
     nbytes, _ = ceiling.working_set_bytes(cpu)
     assert {c.p["passes"] for c in ceiling.cells_for(cpu)
             if c.variant in ("read", "copy") and ceiling.working_set_of(c) == nbytes} == {1}
+
+
+def test_a_read_after_a_copy_of_the_same_set_gets_its_own_reference():
+    """On the H200 the curve's 128 MiB read failed its exact sum after the fixed copy of the same
+    n with 4 passes: the inputs' cache handed it the copy's reference (4 passes' total). A read's
+    total depends on its passes and replicas, so they key the reference too."""
+    from gpgpu.harness.worker import InputCache
+
+    def stream(variant, passes):
+        return Cell("ceiling", variant, SLUG, (("n", 2**12), ("passes", passes), ("replicas", 1), ("local_size", 64),
+                                               ("items_per_thread", 4), ("access", "strided"), ("vector_width", 4)))
+
+    cache = InputCache(1)
+    copy, read = stream("copy", 4), stream("read", 1)
+    _, copy_reference, _ = cache.get(ceiling.WORKLOAD, copy)
+    inputs, read_reference, _ = cache.get(ceiling.WORKLOAD, read)
+    assert read_reference["total"] == float(inputs["x"].sum(dtype=np.float64))
+    assert copy_reference["total"] == 4 * read_reference["total"]
 
 
 @pytest.mark.parametrize("slug", [s for s in open_all() if s.split(":")[0] in ("opencl", "glsl", "warp")])

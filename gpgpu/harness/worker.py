@@ -116,7 +116,7 @@ class InputCache:
             self._inputs = (workload.make_inputs(cell.p, np.random.default_rng(seed)), seed)
             self._key = key
         inputs, seed = self._inputs
-        reference_key = (workload.name, tuple((k, cell.p[k]) for k in workload.reference_axes))
+        reference_key = (workload.name, tuple((k, cell.p.get(k)) for k in workload.reference_axes))
         if reference_key != self._reference_key:
             self._reference_key, self._reference = None, None
             self._reference = self.shared.get(seed, reference_key, lambda: workload.reference(cell.p, inputs))

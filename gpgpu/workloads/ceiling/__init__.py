@@ -46,9 +46,11 @@ CURVE_WIDTHS = {"opencl": 16}  # the curve's vector width where an API has float
 CURVE_SIZES = tuple(2**k for k in (15, 18, 21, 24, 27))  # bytes: L1, L2, L2/L3, L3, DRAM
 CURVE_BYTES = 64 * MIB  # streamed per launch at least, so one launch outlasts its overhead
 CURVE_FILL = {"gpu": 2**18}  # work-items a GPU curve launch holds at least (replicas of a small set)
-# Bytes a GPU's fixed read or copy launch streams at least (passes over its set): one pass over the
-# H200's 256 MiB set read 3.95 TB/s, where the vec4 reduce read 4.33 over 1 GiB in one launch
-FIXED_STREAM = {"gpu": 2**30}
+# The fixed working set's floor: on a GPU one launch over 256 MiB read 3.95 TB/s on the H200,
+# where the vec4 reduce read 4.33 over 1 GiB (a 256 MiB launch is short enough for its ramp and
+# tail to show). Four passes over the 256 MiB set instead read 12 TB/s, far past HBM: most likely
+# each work-item's re-reads of its own items hit the caches.
+FIXED_FLOOR = {"gpu": 1024 * MIB, "cpu": 256 * MIB}
 # FMA: (local_size, chains, vector width); the widths an API lacks skip with the reason
 FMA_SHAPES = {"gpu": [(256, 8, 1), (256, 16, 1), (128, 8, 4)], "cpu": [(64, 16, 16), (256, 8, 16), (64, 16, 4)]}
 FMA_THREADS = {"gpu": 2**18, "cpu": 2**14}  # a few ms a launch: long enough to outlast scheduling noise
@@ -143,8 +145,10 @@ def fma_reference(x: np.ndarray, chains: int, width: int) -> np.ndarray:
 
 
 def working_set_bytes(info: DeviceInfo) -> tuple[int, str]:
-    """max(256 MiB, 4 x LLC), rounded to a power of two, capped by what one buffer may hold."""
-    want = max(256 * MIB, 4 * (info.llc_bytes or 0))
+    """max(floor, 4 x LLC), rounded to a power of two, capped by what one buffer may hold; the
+    floor is 256 MiB on a CPU, 1 GiB on a GPU (FIXED_FLOOR)."""
+    floor = FIXED_FLOOR.get(info.kind, 256 * MIB)
+    want = max(floor, 4 * (info.llc_bytes or 0))
     want = 1 << (want - 1).bit_length()
     caps = {"max allocation": info.max_alloc_bytes,
             "a quarter of device memory": (info.global_mem_bytes or 0) // 4 or None}
@@ -152,7 +156,7 @@ def working_set_bytes(info: DeviceInfo) -> tuple[int, str]:
                         default=(None, None))
     if cap is not None and cap < want:
         return 1 << (cap.bit_length() - 1), f"capped by {cap_name} ({cap // MIB} MiB)"
-    return want, "4x last-level cache" if want > 256 * MIB else "256 MiB floor"
+    return want, "4x last-level cache" if want > floor else f"{floor // MIB} MiB floor"
 
 
 def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[Cell]:
@@ -165,10 +169,9 @@ def cells_for(info: DeviceInfo, largest_working_set: int | None = None) -> list[
     cells = []
     fixed_shapes = SHAPES[info.kind] if largest_working_set is None or largest_working_set >= nbytes else []
     for ls, ipt, access, width in fixed_shapes:
-        passes = min(max(1, FIXED_STREAM.get(info.kind, 0) // nbytes), exact_passes(ipt, width))
         for variant in ("read", "copy"):  # copy's working set is its two buffers
             n = nbytes // 4 // (2 if variant == "copy" else 1)
-            cells.append(_stream_cell(info, variant, n, passes, ls, ipt, access, width))
+            cells.append(_stream_cell(info, variant, n, 1, ls, ipt, access, width))
     for size in (s for s in CURVE_SIZES if s < nbytes):
         for ls, ipt, access, width in CURVE_SHAPES[info.kind]:
             width = min(width, CURVE_WIDTHS.get(info.backend, 4))
@@ -202,7 +205,10 @@ def exact_passes(items: int, width: int) -> int:
 
 
 WORKLOAD = Ceiling("ceiling", "device ceilings: read, copy, fma, and the bandwidth curve", AXES,
-                   problem_axes=("n", "passes"), variants=VARIANTS, input_axes=("n",))
+                   problem_axes=("n", "passes"), variants=VARIANTS, input_axes=("n",),
+                   # a read's total counts its passes and replicas: a copy of the same n with more
+                   # passes (the GPU's fixed copy beside the curve's read) must not lend it its own
+                   reference_axes=("passes", "replicas"))
 WORKLOAD.measure = CEILING_MEASURE
 
 
