@@ -71,6 +71,23 @@ def test_roof_is_the_curve_at_the_largest_working_set_not_above_the_cells():
     assert ceilings.device_ceilings(run_with(*CURVE))[SLUG]["read"]["rate"] == pytest.approx(25.0)  # fixed: the largest
 
 
+def test_past_the_last_level_cache_the_roof_is_the_fastest_memory_point():
+    """Every set past the LLC streams from memory: it is judged against the fastest point past it,
+    the larger fixed set included (on the H200 the 128 MiB curve point read 3.2 TB/s, the 1 GiB
+    fixed read 4.29, and a 512 MiB reduce at 4.12 was flagged); within the LLC nothing changes."""
+    points = [{"working_set_bytes": 2**15, "rate": 9000.0}, {"working_set_bytes": 2**27, "rate": 3200.0},
+              {"working_set_bytes": 2**30, "rate": 4290.0}]
+    llc = 60 * 2**20
+    assert ceilings.roof_at(points, 2**29, llc) == pytest.approx(4290.0)
+    assert ceilings.roof_at(points, 2**29) == pytest.approx(3200.0)  # no LLC known: the curve as before
+    assert ceilings.roof_at(points, 2**20, llc) == pytest.approx(9000.0)
+    run = {"devices": {"opencl:g": {"hardware": "gpu:g", "llc_bytes": 4 * 2**20},
+                       "cupy:g": {"hardware": "gpu:g", "llc_bytes": llc}, "glsl:g": {"hardware": "gpu:g"},
+                       "opencl:other": {"hardware": "gpu:other", "llc_bytes": 2**30}}}
+    assert ceilings.hardware_llc(run, "gpu:g") == llc
+    assert ceilings.hardware_llc({"devices": {"glsl:g": {"hardware": "gpu:g"}}}, "gpu:g") is None
+
+
 def test_a_cell_above_its_roof_is_flagged_and_one_in_cache_is_not():
     in_cache = workload_cell(2**16, 200.0)  # 16 KiB + 4 B: under the 300 GB/s L1 roof
     too_fast = workload_cell(2**28, 160.0)  # 256 MiB at 160 GB/s: over the 2 MiB point (150), the largest not above it

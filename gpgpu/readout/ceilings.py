@@ -70,12 +70,27 @@ def device_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]
     return {slug: {kind: points[-1] for kind, points in kinds.items()} for slug, kinds in ceiling_curves(run).items()}
 
 
-def roof_at(points: list[dict[str, Any]], ws: int) -> float | None:
-    """The curve's rate at the largest working set not above `ws` (the smallest if all are)."""
+def roof_at(points: list[dict[str, Any]], ws: int, llc_bytes: int | None = None) -> float | None:
+    """The curve's rate at the largest working set not above `ws` (the smallest if all are). Past
+    the last-level cache (`llc_bytes`, where known) every set streams from memory, so a set there
+    is judged against the fastest point past it, the fixed set's included: on the H200 the 128 MiB
+    point (one short launch shape) read 3.2 TB/s, the 1 GiB fixed read 4.29, and a 512 MiB reduce
+    4.12 was "above its roof"."""
     if not points:
         return None
+    if llc_bytes and ws > llc_bytes:
+        memory = [p["rate"] for p in points if p["working_set_bytes"] > llc_bytes]
+        if memory:
+            return max(memory)
     below = [p for p in points if p["working_set_bytes"] <= ws]
     return (below[-1] if below else points[0])["rate"]
+
+
+def hardware_llc(run: dict[str, Any], hardware: str) -> int | None:
+    """The largest last-level cache any backend reports for this hardware: NVIDIA's OpenCL reports
+    4 MiB for the H200, CuPy its 60 MiB L2, GL none."""
+    sizes = [int(d.get("llc_bytes") or 0) for d in run["devices"].values() if d.get("hardware") == hardware]
+    return max(sizes, default=0) or None
 
 
 def hardware_ceilings(run: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
@@ -129,9 +144,10 @@ def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
         rate, kind = cell_rate(cell), cell.get("traffic_kind")
         ws = working_set(cell)
         hardware = run["devices"].get(cell["device"], {}).get("hardware", cell["device"])
-        own = roof_at(curves.get(cell["device"], {}).get(kind, []), ws)
-        wide = max((r for r in (roof_at(curves[s].get(kind, []), ws) for s in by_hardware.get(hardware, ())) if r),
-                   default=None)
+        llc = hardware_llc(run, hardware)
+        own = roof_at(curves.get(cell["device"], {}).get(kind, []), ws, llc)
+        wide = max((r for r in (roof_at(curves[s].get(kind, []), ws, llc) for s in by_hardware.get(hardware, ()))
+                    if r), default=None)
         roof = own or wide
         above = bool(rate and roof and cell["workload"] != workloads.CEILING and rate > roof * (1 + ABOVE_ROOF_SLACK))
         cap = transfer_cap(cell)
