@@ -86,6 +86,7 @@ def test_past_the_last_level_cache_the_roof_is_the_fastest_memory_point():
                        "opencl:other": {"hardware": "gpu:other", "llc_bytes": 2**30}}}
     assert ceilings.hardware_llc(run, "gpu:g") == llc
     assert ceilings.hardware_llc({"devices": {"glsl:g": {"hardware": "gpu:g"}}}, "gpu:g") is None
+    assert ceilings.hardware_llc({"devices": {"opencl:x": {"llc_bytes": 2**22}}}, "opencl:x") == 2**22
 
 
 def test_a_cell_above_its_roof_is_flagged_and_one_in_cache_is_not():

@@ -89,7 +89,8 @@ def roof_at(points: list[dict[str, Any]], ws: int, llc_bytes: int | None = None)
 def hardware_llc(run: dict[str, Any], hardware: str) -> int | None:
     """The largest last-level cache any backend reports for this hardware: NVIDIA's OpenCL reports
     4 MiB for the H200, CuPy its 60 MiB L2, GL none."""
-    sizes = [int(d.get("llc_bytes") or 0) for d in run["devices"].values() if d.get("hardware") == hardware]
+    sizes = [int(d.get("llc_bytes") or 0) for slug, d in run["devices"].items()
+             if (d.get("hardware") or slug) == hardware]  # a device without a hardware key is its own
     return max(sizes, default=0) or None
 
 

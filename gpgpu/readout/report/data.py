@@ -12,7 +12,8 @@ from typing import Any
 from gpgpu import workloads
 from gpgpu.backends.base import HOST_MEMORY_STRATEGIES as HOST_MEMORY_ORDER
 from gpgpu.readout import specs
-from gpgpu.readout.ceilings import cell_rate, ceiling_curves, device_ceilings, roof_at, with_fractions, working_set
+from gpgpu.readout.ceilings import (cell_rate, ceiling_curves, device_ceilings, hardware_llc, roof_at, with_fractions,
+                                     working_set)
 from gpgpu.workloads.common import HOST_MEMORY
 from gpgpu.workloads.spec import CurvePlot, Picture
 
@@ -82,6 +83,7 @@ class Roofs:
     copy: float | None = None
     fma: float | None = None
     curve: dict[str, list[tuple[int, float]]] = field(default_factory=dict)  # kind -> (working set, GB/s)
+    llc_bytes: int | None = None  # the hardware's last-level cache (ceilings.hardware_llc), for roof_at
 
     def attainable(self, at_intensity: float, kind: str | None, working_set: int | None = None) -> float | None:
         """min(intensity x bandwidth, fma): the roof over a cell, with the bandwidth of its kind
@@ -90,7 +92,7 @@ class Roofs:
         bandwidth = self.copy if kind == "copy" else self.read
         points = self.curve.get("copy" if kind == "copy" else "read") or []
         if working_set is not None and points:
-            bandwidth = roof_at([{"working_set_bytes": ws, "rate": r} for ws, r in points], working_set)
+            bandwidth = roof_at([{"working_set_bytes": ws, "rate": r} for ws, r in points], working_set, self.llc_bytes)
         bounds = [b for b in (bandwidth * at_intensity if bandwidth else None, self.fma) if b]
         return min(bounds) if bounds else None
 
@@ -128,7 +130,8 @@ def rooflines(run: dict[str, Any]) -> list[Roofline]:
     curves = ceiling_curves(run)
     for slug, kinds in sorted(device_ceilings(run).items()):
         roof = Roofs(slug.split(":", 1)[0], slug, *(kinds.get(k, {}).get("rate") for k in ("read", "copy", "fma")),
-                     curve={k: [(p["working_set_bytes"], p["rate"]) for p in pts] for k, pts in curves[slug].items()})
+                     curve={k: [(p["working_set_bytes"], p["rate"]) for p in pts] for k, pts in curves[slug].items()},
+                     llc_bytes=hardware_llc(run, hardware_of(run, slug)))
         by_hw.setdefault(hardware_of(run, slug), Roofline(hardware_of(run, slug), [slug])).roofs.append(roof)
     for cell in measured(run):
         line = by_hw.setdefault(hardware_of(run, cell["device"]),
