@@ -196,9 +196,10 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
 #endif
 
 #if BUFFERS == 2 && !VEC4 && STAGED
-// prefetch on a GPU (the host sets STAGED there) stages the next slab in registers: each work-item issues its global loads of slab s + 1
-// before multiplying slab s and writes them to local memory after it, so their latency hides
-// behind the multiply (stored straight into local memory, a work-item waited on its loads first).
+// prefetch on a GPU (the host sets STAGED there) stages the next slab in registers: each
+// work-item issues its global loads of slab s + 1 before multiplying slab s and writes them to
+// local memory after it, so their latency hides behind the multiply (stored straight into local
+// memory, a work-item waited on its loads first).
 // Not on a CPU: PoCL ran the staged 128x128x8 8x8 prefetch 19x slower at 1024^3 than the direct one.
 // A slab's k-rows are PAD = 4 floats longer: the transposing write puts consecutive work-items
 // TM + 4 floats apart, 4 banks, instead of TM (a multiple of 32: every one in the same bank).
@@ -289,7 +290,7 @@ typedef CAT(float, VW) vec_t;  // the vector of the vec4 variant: 4 lanes, or 8 
 __kernel __attribute__((reqd_work_group_size(GX, GY, 1)))
 void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const float* b, __global float* out,
                 const uint M, const uint N, const uint K) {
-    // 16-byte aligned: QUAD reads the slabs' k-rows (TM + PAD, TN + PAD floats: multiples of 4) as float4s
+    // 16-byte aligned: QUAD reads the slab k-rows (TM + PAD, TN + PAD floats, multiples of 4) as float4s
     __local float xs[BUFFERS][TK][TM + PAD] __attribute__((aligned(16)));
     __local float ws[BUFFERS][TK][TN + PAD] __attribute__((aligned(16)));
     const int tx = get_local_id(0), ty = get_local_id(1);
@@ -322,9 +323,9 @@ void gemm_tiled(__global const ELEM* X, __global const ELEM* W, __global const f
         barrier(CLK_LOCAL_MEM_FENCE);
     }
 #elif BUFFERS == 2
-    // double-buffered, loads straight into local memory (a CPU's prefetch): slab s + 1 goes into the other buffer while slab s is
-    // multiplied; the barrier that ends step s also guarantees nobody still reads the buffer step
-    // s + 1 overwrites.
+    // double-buffered, loads straight into local memory (a CPU's prefetch, and the includers'):
+    // slab s + 1 goes into the other buffer while slab s is multiplied; the barrier that ends step
+    // s also guarantees nobody still reads the buffer step s + 1 overwrites.
     LOAD(0, 0)
     barrier(CLK_LOCAL_MEM_FENCE);
     for (int s = 0; s < slabs; ++s) {
