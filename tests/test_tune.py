@@ -66,6 +66,14 @@ def test_a_bad_budget_on_the_command_line_exits_2_with_one_line(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("gpgpu: error: --budget 'lots'"), result.stderr
 
 
+def test_a_negative_settle_is_a_one_line_error(tmp_path):
+    result = tune("faults", "--variant", "slow", "--device", "null:cpu", "--set", "delay_ms=0,1",
+                  "--settle", "-1", "--db", str(tmp_path / "t.sqlite"), env=null_env(tmp_path))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gpgpu: error: --settle -1"), result.stderr
+
+
 # ---- the tie set, on timings whose answer is known ---------------------------------------------
 def synthetic_cell(name: str, median_ms: float, spread: float, seed: int, n: int = 40) -> dict:
     rng = np.random.default_rng(seed)
@@ -128,8 +136,8 @@ def null_slow_cell(n: int, delay_ms: int, median_ms: float, seed: int) -> dict:
     cannot tell anything from it, the turns can (each launch sleeps delay_ms)."""
     cell = synthetic_cell(f"n{n}-d{delay_ms}", median_ms, 0.4, seed)
     samples = np.array(cell["samples"]) * (median_ms * 1e-3 / cell["median_s"])  # the median as given
-    return {**cell, "samples": list(samples), "median_s": median_ms * 1e-3, "workload": "faults", "variant": "slow", "device": "null:cpu",
-            "params": {"n": n, "host_memory": "copy", "delay_ms": delay_ms}}
+    return {**cell, "samples": list(samples), "median_s": median_ms * 1e-3, "workload": "faults",
+            "variant": "slow", "device": "null:cpu", "params": {"n": n, "host_memory": "copy", "delay_ms": delay_ms}}
 
 
 def test_settling_keeps_the_true_ties_and_drops_what_the_turns_call_slower(tmp_path, monkeypatch):

@@ -124,6 +124,8 @@ def settle_ties(ties: list[Tie], threshold: float, seed: int, rounds: int,
 
 def main(args, argv: list[str], out: TextIO, on_progress: Callable[[runner.Progress], None] | None = None) -> int:
     db = args.db or str(results.DEFAULT_DB)
+    if args.settle < 0:
+        raise GpgpuError(f"--settle {args.settle}: the rounds of paired turns, 0 (the first look only) or more")
     settings, resume_id, device = _settings(args, db)
     done = {"n": 0}
 
