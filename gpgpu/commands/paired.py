@@ -25,15 +25,12 @@ from typing import Any
 
 from gpgpu import plugins, workloads
 from gpgpu.backends import kernelsrc
-from gpgpu.harness.measure import MeasureConfig, run_and_check, time_kernel
+from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, run_and_check, time_kernel
 from gpgpu.harness.worker import InputCache, open_device
 from gpgpu.workloads.spec import Cell
 
 SIDES = ("A", "B")
 DEFAULT_TURNS = 24  # turns a side in one process: A B B A A B B A ...
-# A turn: a warm-up launch, then samples for ~30 ms (at least 3); no noise target, the turns are the
-# repetition. The run's own [measure] settings are for whole cells and would make turns too long.
-TURN_MEASURE = {"warmup": 1, "min_samples": 5, "budget_s": 0.03, "noise_target": 0.0}
 
 
 def measure_pairs(cells: list[dict[str, Any]], kernel_dirs: tuple[str, str], seed: int,

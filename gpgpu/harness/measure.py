@@ -17,6 +17,10 @@ from gpgpu.workloads.common import unavailable_host_memory
 from gpgpu.workloads.spec import Cell, Launch, Workload
 
 WALL_TIMER = "wall+sync"  # a host-timed launch's timer (Launch.host_timed)
+# One turn of paired timing (compare --confirm's paired rounds, tune's settling): a warm-up launch,
+# then samples for ~30 ms (at least 3); no noise target, the turns are the repetition. A run's own
+# [measure] settings are for whole cells and would make turns too long.
+TURN_MEASURE = {"warmup": 1, "min_samples": 5, "budget_s": 0.03, "noise_target": 0.0}
 
 
 @dataclass(frozen=True)

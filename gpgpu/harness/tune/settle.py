@@ -5,7 +5,7 @@ measured once during the search, seconds or minutes apart on a shared machine. I
 three times the larger of the two points' noise, so one disturbed cell blinds it: on PoCL here the
 blur study's fastest point read 15 % noise, its floor 45 %, and 18 points up to 2.3x slower came
 out "ties". Settling measures the nearest contenders again against the fastest in turns (A B B A
-..., as `gpgpu compare --confirm`'s paired rounds do, commands/paired.py), in a few separate
+..., as `gpgpu compare --confirm`'s paired rounds do), in a few separate
 processes (rounds): whatever state a process is in, both points of a turn share it, so each round
 gives each contender one ratio to the fastest that the machine's moods cancel out of.
 
@@ -134,8 +134,7 @@ def _median(values: list[float]) -> float:
 def measure_turns(cells: list[dict[str, Any]], seed: int, turns: int) -> dict[str, Any]:
     """In this process: build the fastest (cells[0]) and each contender, then time each contender
     against the fastest in turns; {contender key: [its fastest sample / the fastest's, per turn]}."""
-    from gpgpu.commands.paired import TURN_MEASURE
-    from gpgpu.harness.measure import MeasureConfig, run_and_check, time_kernel
+    from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, run_and_check, time_kernel
     from gpgpu.harness.worker import InputCache, open_device
     from gpgpu.workloads.spec import Cell
 
