@@ -25,7 +25,7 @@ from typing import Any
 
 from gpgpu import plugins, workloads
 from gpgpu.backends import kernelsrc
-from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, run_and_check, time_kernel
+from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, fastest_in_turns, run_and_check
 from gpgpu.harness.worker import InputCache, open_device
 from gpgpu.workloads.spec import Cell
 
@@ -67,12 +67,7 @@ def _pair(cell: Cell, device, cache: InputCache, kernel_dirs, turns: int, config
         if not check.ok:
             return {"error": f"{side}'s kernels do not verify: {check.detail}"[:300]}
         launches.append(launch)
-    fastest: dict[str, list[float]] = {side: [] for side in SIDES}
-    for turn in range(turns):
-        for index in ((0, 1) if turn % 2 == 0 else (1, 0)):
-            samples, _ = time_kernel(device, launches[index], config)
-            fastest[SIDES[index]].append(min(samples))
-    return fastest
+    return dict(zip(SIDES, fastest_in_turns(device, *launches, turns, config)))
 
 
 def main(argv: list[str]) -> int:

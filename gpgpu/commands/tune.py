@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -95,8 +96,6 @@ def settle_ties(ties: list[Tie], threshold: float, seed: int, rounds: int,
     """The first look's ties timed again against its fastest in turns (harness/tune/settle.py),
     nearest first, settle.BATCH at a time, until a whole batch is slower: the tie set without the
     points the turns call slower, fastest first, and a line saying what was settled."""
-    import sys
-
     anchor, pending = ties[0], ties[1:]
     found: dict[str, list] = {}
     started = time.perf_counter()
@@ -243,8 +242,6 @@ def _axes(run: dict[str, Any], workload: str):
 def run_cli(argv: list[str]) -> int:
     """`python -m gpgpu.commands.tune ...`: the subcommand on its own (one-line errors, exit 2),
     for scripts and tests until `gpgpu tune` is wired into gpgpu/cli.py."""
-    import sys
-
     from gpgpu import plugins
 
     parser = argparse.ArgumentParser(prog="gpgpu tune", description=__doc__.splitlines()[0])
@@ -263,6 +260,4 @@ def run_cli(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(run_cli(sys.argv[1:]))

@@ -193,6 +193,20 @@ def time_kernel(device, launch: Launch, config: MeasureConfig) -> tuple[list[flo
     return samples, walls
 
 
+def fastest_in_turns(device, first: Launch, second: Launch, turns: int,
+                     config: MeasureConfig) -> tuple[list[float], list[float]]:
+    """Each launch's fastest sample per turn, the two timed in turns (A B B A ...: the halves of a
+    turn see the same stretch of the machine's time). compare --confirm's paired rounds and tune's
+    settling both time this way."""
+    fastest: tuple[list[float], list[float]] = ([], [])
+    launches = (first, second)
+    for turn in range(turns):
+        for index in ((0, 1) if turn % 2 == 0 else (1, 0)):
+            samples, _ = time_kernel(device, launches[index], config)
+            fastest[index].append(min(samples))
+    return fastest
+
+
 def launch_clock(device, launch: Launch) -> Callable[[Callable[[], Any]], float]:
     """The device timer, or the wall clock around run + synchronize for a host-timed launch."""
     return clock_for(device, launch.host_timed)

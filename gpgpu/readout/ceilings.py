@@ -140,12 +140,14 @@ def with_fractions(run: dict[str, Any]) -> list[dict[str, Any]]:
     by_hardware: dict[str, list[str]] = defaultdict(list)
     for slug in curves:
         by_hardware[run["devices"].get(slug, {}).get("hardware", slug)].append(slug)
+    llcs = {hardware: hardware_llc(run, hardware) for hardware in
+            {d.get("hardware") or slug for slug, d in run["devices"].items()} | set(by_hardware)}
     out = []
     for cell in run["cells"]:
         rate, kind = cell_rate(cell), cell.get("traffic_kind")
         ws = working_set(cell)
         hardware = run["devices"].get(cell["device"], {}).get("hardware", cell["device"])
-        llc = hardware_llc(run, hardware)
+        llc = llcs.get(hardware)
         own = roof_at(curves.get(cell["device"], {}).get(kind, []), ws, llc)
         wide = max((r for r in (roof_at(curves[s].get(kind, []), ws, llc) for s in by_hardware.get(hardware, ()))
                     if r), default=None)

@@ -33,6 +33,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from gpgpu import plugins, workloads
+from gpgpu.backends import kernelsrc
+from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, fastest_in_turns, run_and_check
+from gpgpu.harness.worker import InputCache, open_device
+from gpgpu.workloads.spec import Cell
+
 DEFAULT_ROUNDS = 3
 BATCH = 8  # contenders settled at a time, nearest first, until a whole batch is slower
 TURNS = 12  # turns a side per contender and round: A B B A ...
@@ -134,16 +140,12 @@ def _median(values: list[float]) -> float:
 def measure_turns(cells: list[dict[str, Any]], seed: int, turns: int) -> dict[str, Any]:
     """In this process: build the fastest (cells[0]) and each contender, then time each contender
     against the fastest in turns; {contender key: [its fastest sample / the fastest's, per turn]}."""
-    from gpgpu.harness.measure import TURN_MEASURE, MeasureConfig, run_and_check, time_kernel
-    from gpgpu.harness.worker import InputCache, open_device
-    from gpgpu.workloads.spec import Cell
-
     config = MeasureConfig.from_dict(TURN_MEASURE)
     cache = InputCache(seed)
     as_cells = [Cell(c["workload"], c["variant"], c["device"], tuple(c["params"].items())) for c in cells]
     device = open_device(as_cells[0].device)  # a tune searches one device
     try:
-        built = [_build(cell, device, cache, run_and_check) for cell in as_cells]
+        built = [_build(cell, device, cache) for cell in as_cells]
         if isinstance(built[0], str):
             return {c["key"]: {"error": f"the fastest point: {built[0]}"} for c in cells[1:]}
         out: dict[str, Any] = {}
@@ -151,39 +153,27 @@ def measure_turns(cells: list[dict[str, Any]], seed: int, turns: int) -> dict[st
             if isinstance(launch, str):
                 out[stored["key"]] = {"error": launch}
                 continue
-            out[stored["key"]] = _turns(device, built[0], launch, turns, config, time_kernel)
+            anchor, contender = fastest_in_turns(device, built[0], launch, turns, config)
+            out[stored["key"]] = [c / a for a, c in zip(anchor, contender)]
         return out
     finally:
         device.close()
 
 
-def _build(cell, device, cache, run_and_check):
-    from gpgpu import workloads
-
+def _build(cell: Cell, device, cache: InputCache):
+    """The cell's verified launch, or why there is none (a point that no longer builds is its own
+    answer)."""
     workload = workloads.get(cell.workload)
     inputs, reference, _ = cache.get(workload, cell)
     try:
         launch = workload.setup_for(cell.variant, cell.backend)(cell, device, inputs)
         check = run_and_check(cell, workload, device, launch, inputs, reference)
-    except Exception as exc:  # a point that no longer builds is its own answer
+    except Exception as exc:
         return f"{type(exc).__name__}: {exc}"[:300]
     return launch if check.ok else f"does not verify: {check.detail}"[:300]
 
 
-def _turns(device, anchor, contender, turns: int, config, time_kernel) -> list[float]:
-    """Per turn pair, the contender's fastest sample over the fastest point's (A B B A order)."""
-    ratios = []
-    for turn in range(turns):
-        order = (anchor, contender) if turn % 2 == 0 else (contender, anchor)
-        fastest = {id(launch): min(time_kernel(device, launch, config)[0]) for launch in order}
-        ratios.append(fastest[id(contender)] / fastest[id(anchor)])
-    return ratios
-
-
 def main(argv: list[str]) -> int:
-    from gpgpu import plugins
-    from gpgpu.backends import kernelsrc
-
     spec_path, out_path = argv
     spec = json.loads(Path(spec_path).read_text())
     plugins.load()
